@@ -1,0 +1,165 @@
+//! Resolution, checking and planning of Lab programs.
+//!
+//! The pipeline is `text → Loaded → Checked → Plan`:
+//! [`loader::load`] parses the root file and everything it imports; [`check`] resolves names,
+//! checks the lab and every protocol and collects all diagnostics; [`Checked::plan`] compiles one
+//! protocol of a clean program to a [`plan::Plan`]. Nothing here does I/O except through the
+//! [`loader::FileSystem`] the caller passes, and nothing here renders diagnostics.
+
+pub mod check;
+pub mod codes;
+pub mod eval;
+pub mod frames;
+pub mod lab;
+pub mod loader;
+pub mod model;
+pub mod plan;
+pub mod schema;
+pub mod source;
+pub mod stdlib;
+pub mod symbols;
+pub mod types;
+pub mod units;
+
+use labflow_grammar::{Diagnostic, FileId, Severity};
+use loader::{FileSystem, Loaded};
+use plan::{Plan, PlanError};
+use source::SourceMap;
+use std::path::Path;
+use symbols::{Reference, Symbols};
+
+pub use labflow_grammar as grammar;
+
+/// A program after checking: every diagnostic, and what the checker resolved.
+pub struct Checked {
+    pub sources: SourceMap,
+    pub loaded: Loaded,
+    pub symbols: Symbols,
+    pub lab: model::Lab,
+    /// Sorted by position; each problem once.
+    pub diagnostics: Vec<Diagnostic>,
+    /// Uses of names and their declarations, for editors.
+    pub references: Vec<Reference>,
+}
+
+impl Checked {
+    pub fn errors(&self) -> usize {
+        self.diagnostics.iter().filter(|d| d.severity == Severity::Error).count()
+    }
+
+    pub fn warnings(&self) -> usize {
+        self.diagnostics.iter().filter(|d| d.severity == Severity::Warning).count()
+    }
+
+    /// The protocols of the root file.
+    pub fn protocols(&self) -> Vec<&labflow_grammar::ast::Protocol> {
+        self.symbols.protocols.iter().filter(|p| p.module == 0).map(|p| &p.protocol).collect()
+    }
+
+    /// Compiles a protocol of the root file to a plan. `protocol` may be omitted when the file
+    /// has one; `params` override defaults, each value written as in the language (`3`, `5 mm`).
+    pub fn plan(&self, protocol: Option<&str>, params: &[(String, String)]) -> Result<Plan, PlanError> {
+        if self.errors() > 0 {
+            return Err(PlanError::NotChecked(self.errors()));
+        }
+        let candidates = self.protocols();
+        let names: Vec<String> = candidates.iter().map(|p| p.name.name.clone()).collect();
+        let chosen = match protocol {
+            Some(name) => candidates.iter().find(|p| p.name.name == name).ok_or_else(|| PlanError::UnknownProtocol { name: name.to_string(), available: names.clone() })?,
+            None => match candidates.as_slice() {
+                [] => return Err(PlanError::NoProtocol),
+                [one] => one,
+                _ => return Err(PlanError::Ambiguous(names)),
+            },
+        };
+        let declared: Vec<&str> = chosen.params.iter().map(|p| p.name.name.as_str()).collect();
+        for (name, _) in params {
+            if !declared.contains(&name.as_str()) {
+                return Err(PlanError::UnknownParam { name: name.clone(), available: declared.iter().map(|s| s.to_string()).collect() });
+            }
+        }
+        let mut plan_params = Vec::new();
+        for param in &chosen.params {
+            let mut scratch = check::Checker::new(&self.lab, &self.symbols, 0, 0);
+            let ty = scratch.type_expr(&param.ty).unwrap_or(types::Ty::Unknown);
+            let given = params.iter().rev().find(|(n, _)| *n == param.name.name).map(|(_, v)| v.as_str());
+            let typed = match (given, &param.default) {
+                (Some(text), _) => {
+                    let expr = labflow_grammar::parse_expression(FileId(u32::MAX), text)
+                        .map_err(|d| PlanError::BadParam { name: param.name.name.clone(), message: d.message })?;
+                    evaluate_constant(&self.lab, &self.symbols, &expr)
+                        .map_err(|message| PlanError::BadParam { name: param.name.name.clone(), message })?
+                }
+                (None, Some(default)) => evaluate_constant(&self.lab, &self.symbols, default)
+                    .map_err(|message| PlanError::BadParam { name: param.name.name.clone(), message })?,
+                (None, None) => {
+                    return Err(PlanError::BadParam {
+                        name: param.name.name.clone(),
+                        message: format!("it has no default; give it with --param {}=VALUE", param.name.name),
+                    })
+                }
+            };
+            if !typed.ty.fits(&ty) {
+                return Err(PlanError::BadParam { name: param.name.name.clone(), message: format!("expected a {ty}, got a {}", typed.ty) });
+            }
+            let value = typed.value.as_ref().and_then(plan::param_value).ok_or_else(|| PlanError::BadParam {
+                name: param.name.name.clone(),
+                message: "the value must be known before the run".to_string(),
+            })?;
+            plan_params.push(plan::Param { name: param.name.name.clone(), ty: plan::type_name(&ty), value });
+        }
+        let mut lowering = plan::Lowering::new(&self.lab, &self.symbols, &self.sources, 0);
+        let steps = lowering.protocol(chosen);
+        let source = self.sources.get(FileId(0)).map(|f| f.name.clone()).unwrap_or_default();
+        Ok(Plan { format: plan::FORMAT.to_string(), protocol: chosen.name.name.clone(), source, params: plan_params, lab: self.lab.clone(), steps })
+    }
+}
+
+/// Evaluates an expression that must be constant (a parameter value).
+fn evaluate_constant(lab: &model::Lab, symbols: &Symbols, expr: &labflow_grammar::ast::Expr) -> Result<types::Typed, String> {
+    let mut diagnostics = Vec::new();
+    let mut references = Vec::new();
+    let mut names = lab::LabNames { symbols, module: 0, station: None, references: &mut references };
+    let typed = eval::Eval { lab, names: &mut names, diagnostics: &mut diagnostics }.expr(expr);
+    if let Some(first) = diagnostics.first() {
+        return Err(first.message.clone());
+    }
+    if typed.value.is_none() {
+        return Err("the value must be known before the run".to_string());
+    }
+    Ok(typed)
+}
+
+/// Checks a program whose root file has already been read.
+pub fn check(root_name: &str, root_text: &str, root_path: Option<&Path>, fs: &dyn FileSystem) -> Checked {
+    let loaded = loader::load(root_name, root_text, root_path, fs);
+    check_loaded(loaded)
+}
+
+/// Reads and checks a file. Fails only when the root file cannot be read.
+pub fn check_file(path: &Path, fs: &dyn FileSystem) -> std::io::Result<Checked> {
+    let text = fs.read(path)?;
+    Ok(check(&path.display().to_string(), &text, Some(path), fs))
+}
+
+pub fn check_loaded(loaded: Loaded) -> Checked {
+    let mut diagnostics = loaded.diagnostics.clone();
+    let mut references = Vec::new();
+    let symbols = symbols::collect(&loaded, &mut diagnostics);
+    let lab = lab::LabBuilder { symbols: &symbols, diagnostics: &mut diagnostics, references: &mut references }.build();
+    let mut fuel = check::FUEL;
+    for item in &symbols.protocols {
+        let mut checker = check::Checker::new(&lab, &symbols, item.module, fuel);
+        checker.protocol(&item.protocol);
+        fuel = checker.fuel_left();
+        diagnostics.append(&mut checker.diagnostics);
+        references.append(&mut checker.references);
+    }
+    diagnostics.sort_by(|a, b| {
+        (a.primary.span.file, a.primary.span.start, a.severity, a.code).cmp(&(b.primary.span.file, b.primary.span.start, b.severity, b.code))
+    });
+    diagnostics.dedup_by(|a, b| a.code == b.code && a.primary.span == b.primary.span);
+    references.sort_by_key(|r| (r.use_span.file, r.use_span.start));
+    references.dedup();
+    Checked { sources: loaded.sources.clone(), loaded, symbols, lab, diagnostics, references }
+}

@@ -1,0 +1,352 @@
+//! The lab as the checker resolved it: every device with its numbers in fixed units
+//! (millimetres, degrees, seconds, newtons, kilograms). It travels inside the [`crate::plan::Plan`],
+//! so that an executor needs nothing but the plan.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// A coordinate frame.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(tag = "kind", content = "of", rename_all = "snake_case")]
+pub enum Frame {
+    /// The cell's frame. On a mobile base, the base's own frame, shared by the arms it carries.
+    World,
+    /// An arm's base (`r1.base`).
+    ArmBase(String),
+    /// An arm's tool flange (`r1.tool`).
+    ArmTool(String),
+    /// A camera's optical frame (`wrist`).
+    Camera(String),
+    /// A station's instrument frame, known after `localize` (`sealer.inst`).
+    Inst(String),
+    /// A station's fiducial marker frame, known after `localize` (`sealer.marker`).
+    Marker(String),
+    /// One marker of a `markers` map (`ws.3`), at its declared pose.
+    Landmark(String, u32),
+}
+
+impl fmt::Display for Frame {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Frame::World => write!(f, "world"),
+            Frame::ArmBase(arm) => write!(f, "{arm}.base"),
+            Frame::ArmTool(arm) => write!(f, "{arm}.tool"),
+            Frame::Camera(camera) => write!(f, "{camera}"),
+            Frame::Inst(station) => write!(f, "{station}.inst"),
+            Frame::Marker(station) => write!(f, "{station}.marker"),
+            Frame::Landmark(set, id) => write!(f, "{set}.{id}"),
+        }
+    }
+}
+
+/// A pose: position in millimetres, orientation as roll, pitch, yaw in degrees, applied as
+/// R = Rz(yaw)·Ry(pitch)·Rx(roll) (rotations about the fixed x, y, z axes in that order).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub roll: f64,
+    pub pitch: f64,
+    pub yaw: f64,
+    pub frame: Frame,
+}
+
+impl Pose {
+    pub fn identity(frame: Frame) -> Pose {
+        Pose { x: 0.0, y: 0.0, z: 0.0, roll: 0.0, pitch: 0.0, yaw: 0.0, frame }
+    }
+
+    pub fn isometry(&self) -> nalgebra::Isometry3<f64> {
+        let rotation = nalgebra::UnitQuaternion::from_euler_angles(
+            self.roll.to_radians(),
+            self.pitch.to_radians(),
+            self.yaw.to_radians(),
+        );
+        nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(self.x, self.y, self.z), rotation)
+    }
+
+    pub fn from_isometry(iso: &nalgebra::Isometry3<f64>, frame: Frame) -> Pose {
+        let (roll, pitch, yaw) = iso.rotation.euler_angles();
+        let t = iso.translation.vector;
+        Pose { x: t.x, y: t.y, z: t.z, roll: roll.to_degrees(), pitch: pitch.to_degrees(), yaw: yaw.to_degrees(), frame }
+    }
+
+    pub fn position(&self) -> nalgebra::Point3<f64> {
+        nalgebra::Point3::new(self.x, self.y, self.z)
+    }
+}
+
+/// Everything the lab block declares.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Lab {
+    pub name: String,
+    pub bases: Vec<Base>,
+    pub arms: Vec<Arm>,
+    pub cameras: Vec<Camera>,
+    pub stations: Vec<Station>,
+    pub storage: Vec<Storage>,
+    pub zones: Vec<Zone>,
+    pub bins: Vec<Bins>,
+    pub markers: Vec<MarkerSet>,
+    pub scanners: Vec<Scanner>,
+    pub buttons: Vec<Button>,
+    pub labware: Vec<Labware>,
+}
+
+impl Lab {
+    pub fn arm(&self, name: &str) -> Option<&Arm> {
+        self.arms.iter().find(|a| a.name == name)
+    }
+    pub fn station(&self, name: &str) -> Option<&Station> {
+        self.stations.iter().find(|s| s.name == name)
+    }
+    pub fn camera(&self, name: &str) -> Option<&Camera> {
+        self.cameras.iter().find(|c| c.name == name)
+    }
+    pub fn zone(&self, name: &str) -> Option<&Zone> {
+        self.zones.iter().find(|z| z.name == name)
+    }
+    pub fn storage(&self, name: &str) -> Option<&Storage> {
+        self.storage.iter().find(|s| s.name == name)
+    }
+    pub fn bins(&self, name: &str) -> Option<&Bins> {
+        self.bins.iter().find(|b| b.name == name)
+    }
+    pub fn marker_set(&self, name: &str) -> Option<&MarkerSet> {
+        self.markers.iter().find(|m| m.name == name)
+    }
+    pub fn scanner(&self, name: &str) -> Option<&Scanner> {
+        self.scanners.iter().find(|s| s.name == name)
+    }
+    pub fn labware(&self, name: &str) -> Option<&Labware> {
+        self.labware.iter().find(|l| l.name == name)
+    }
+    /// The base that carries an arm, if any.
+    pub fn base_of(&self, arm: &str) -> Option<&Base> {
+        self.bases.iter().find(|b| b.arms.iter().any(|a| a == arm))
+    }
+}
+
+/// A mobile base carrying arms.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Base {
+    pub name: String,
+    pub model: Option<String>,
+    pub arms: Vec<String>,
+    /// mm/s
+    pub max_speed: Option<f64>,
+    /// Typical position error at a waypoint and after docking, mm (from the model).
+    pub waypoint_accuracy: Option<f64>,
+    pub docking_accuracy: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Arm {
+    pub name: String,
+    pub model: Option<String>,
+    pub dof: Option<u32>,
+    /// Work envelope: a sphere shell around the base origin, mm.
+    pub reach: f64,
+    pub min_reach: f64,
+    /// Tool-centre speed limit, mm/s.
+    pub max_speed: Option<f64>,
+    /// Contact force limit, N.
+    pub max_force: Option<f64>,
+    /// kg
+    pub payload: Option<f64>,
+    /// The arm base in `world` (or in the frame it names).
+    pub mount: Option<Pose>,
+    pub tool: Option<Tool>,
+    pub gripper: Option<Gripper>,
+    pub camera: Option<String>,
+    /// Named joint or tool poses (`home`), in the arm's base frame.
+    pub home: Option<Pose>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Tool {
+    /// A touch probe with a spherical tip: tip diameter and stem length, mm.
+    Probe { tip: f64, stem: f64 },
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Gripper {
+    /// Parallel fingers: opening width (mm) and grip force (N).
+    Fingers { open: f64, force: Option<f64> },
+    /// A suction cup switched by a digital output.
+    Vacuum { output: u32 },
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Camera {
+    pub name: String,
+    /// The frame the camera is fixed to (`r1.tool`, `world`); `None` for a hand-held camera.
+    pub on: Option<Frame>,
+    /// The camera's pose in `on` (hand-eye result); identity when not given.
+    pub mount: Option<Pose>,
+    pub intrinsics: Option<String>,
+    pub resolution: Option<(u32, u32)>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Station {
+    pub name: String,
+    /// The instrument model it was declared from, if any.
+    pub model: Option<String>,
+    /// The base's waypoint name for this station.
+    pub dock: Option<String>,
+    pub vl_marker: Option<u32>,
+    /// Nominal pose of the instrument frame in `world` when the base is docked.
+    pub at: Option<Pose>,
+    pub marker: Option<FiducialMarker>,
+    pub touch: Option<TouchPoints>,
+    /// Handover pose in the instrument frame.
+    pub handover: Option<Pose>,
+    pub tolerance: Option<Tolerance>,
+    pub actions: Vec<InstrumentAction>,
+}
+
+impl Station {
+    pub fn action(&self, name: &str) -> Option<&InstrumentAction> {
+        self.actions.iter().find(|a| a.name == name)
+    }
+    pub fn has_role(&self, role: ActionRole) -> bool {
+        self.actions.iter().any(|a| a.role == Some(role))
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionRole {
+    /// Opens the instrument to take a plate.
+    Receive,
+    /// Processes the plate.
+    Run,
+    /// Presents the plate for pick-up.
+    Give,
+}
+
+impl ActionRole {
+    pub fn from_name(name: &str) -> Option<ActionRole> {
+        match name {
+            "receive" => Some(ActionRole::Receive),
+            "run" => Some(ActionRole::Run),
+            "give" => Some(ActionRole::Give),
+            _ => None,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InstrumentAction {
+    pub name: String,
+    /// s
+    pub duration: f64,
+    pub role: Option<ActionRole>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FiducialMarker {
+    /// `aruco` or `apriltag`.
+    pub family: String,
+    /// Dictionary name such as `4x4_50`.
+    pub dict: String,
+    pub id: u32,
+    /// Side length, mm.
+    pub size: f64,
+}
+
+/// Touch points in the marker frame on three mutually perpendicular faces: the first face has
+/// at least three points, the second at least two, the third at least one.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TouchPoints {
+    pub frame: Frame,
+    pub faces: Vec<TouchFace>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TouchFace {
+    pub name: String,
+    /// mm, in the marker frame.
+    pub points: Vec<[f64; 3]>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Tolerance {
+    /// mm
+    pub position: f64,
+    /// deg
+    pub angle: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Storage {
+    pub name: String,
+    pub at: Pose,
+    /// How many items of which labware it holds at the start.
+    pub holds: Option<(u32, String)>,
+}
+
+/// A work surface watched by a camera, e.g. a table with QR-labelled parts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Zone {
+    pub name: String,
+    pub camera: String,
+    /// Where the camera's arm goes to look at the zone.
+    pub observe: Pose,
+    /// The frame the zone's pixel-to-surface homography maps into (usually an arm base).
+    pub frame: Frame,
+    /// Height of the pick point in `frame`, mm.
+    pub pick_z: f64,
+    pub homography: Option<String>,
+    /// Size of the grid cell that identifies one object across frames, px.
+    pub grid: f64,
+}
+
+/// A map from label to drop pose.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Bins {
+    pub name: String,
+    pub entries: Vec<(String, Pose)>,
+}
+
+/// Fiducial markers at known poses (the scanner workflow's landmarks).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MarkerSet {
+    pub name: String,
+    pub family: String,
+    pub dict: String,
+    /// mm
+    pub size: f64,
+    pub markers: Vec<(u32, Pose)>,
+}
+
+/// A hand-held camera with a button, localised from a marker set.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Scanner {
+    pub name: String,
+    pub camera: String,
+    pub markers: String,
+    /// Offset from the camera to the scanner's tip (the point put on the object).
+    pub tip: Option<Pose>,
+    pub button: Option<String>,
+}
+
+/// A digital input used as a trigger.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Button {
+    pub name: String,
+    pub input: Option<u32>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Labware {
+    pub name: String,
+    /// Length × width, mm.
+    pub footprint: Option<(f64, f64)>,
+    pub height: Option<f64>,
+    pub wells: Option<u32>,
+}

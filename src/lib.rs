@@ -1,0 +1,7 @@
+//! The `labflow` command: the command line and, later, the language server. This is the only
+//! crate that knows about terminals, JSON output formats and editors; the pipeline itself lives
+//! in `labflow-interpreter`.
+
+pub mod cli;
+pub mod plan_text;
+pub mod render;
