@@ -123,7 +123,14 @@ fn check(files: &[PathBuf], format: Format, style: Style) -> i32 {
     worst
 }
 
-fn plan(file: &std::path::Path, json: bool, protocol: Option<&str>, params: &[String], output: Option<&std::path::Path>, style: Style) -> i32 {
+fn plan(
+    file: &std::path::Path,
+    json: bool,
+    protocol: Option<&str>,
+    params: &[String],
+    output: Option<&std::path::Path>,
+    style: Style,
+) -> i32 {
     let mut pairs = Vec::new();
     for param in params {
         match param.split_once('=') {

@@ -21,17 +21,15 @@ pub fn human(diagnostics: &[Diagnostic], sources: &SourceMap, style: Style, out:
         used.insert(d.primary.span.file);
         used.extend(d.labels.iter().map(|l| l.span.file));
     }
-    let files: Vec<(String, String)> = sources
-        .files()
-        .filter(|(id, _)| used.contains(id))
-        .map(|(_, f)| (f.name.clone(), f.text.clone()))
-        .collect();
+    let files: Vec<(String, String)> =
+        sources.files().filter(|(id, _)| used.contains(id)).map(|(_, f)| (f.name.clone(), f.text.clone())).collect();
     let mut cache = ariadne::sources(files);
     let name_of = |file| sources.get(file).map(|f| f.name.clone()).unwrap_or_else(|| "?".to_string());
-    let config = Config::default()
-        .with_color(style.color)
-        .with_index_type(IndexType::Byte)
-        .with_char_set(if style.unicode { CharSet::Unicode } else { CharSet::Ascii });
+    let config = Config::default().with_color(style.color).with_index_type(IndexType::Byte).with_char_set(if style.unicode {
+        CharSet::Unicode
+    } else {
+        CharSet::Ascii
+    });
     for d in diagnostics {
         let (kind, color) = match d.severity {
             Severity::Error => (ReportKind::Error, Color::Red),
@@ -44,7 +42,9 @@ pub fn human(diagnostics: &[Diagnostic], sources: &SourceMap, style: Style, out:
             .with_message(&d.message)
             .with_label(Label::new(primary).with_message(&d.primary.message).with_color(color).with_priority(1));
         for label in &d.labels {
-            report = report.with_label(Label::new((name_of(label.span.file), clamp(label.span, sources))).with_message(&label.message).with_color(Color::Blue));
+            report = report.with_label(
+                Label::new((name_of(label.span.file), clamp(label.span, sources))).with_message(&label.message).with_color(Color::Blue),
+            );
         }
         if let Some(hint) = &d.hint {
             report = report.with_help(hint);
@@ -79,8 +79,15 @@ struct JsonDiagnostic<'a> {
     code: &'a str,
     severity: Severity,
     message: &'a str,
-    #[serde(flatten)]
-    primary: JsonLabel,
+    file: String,
+    line: usize,
+    column: usize,
+    end_line: usize,
+    end_column: usize,
+    start: u32,
+    end: u32,
+    /// The primary label's text.
+    label: String,
     labels: Vec<JsonLabel>,
     hint: Option<&'a str>,
 }
@@ -111,13 +118,23 @@ pub fn json(diagnostics: &[Diagnostic], sources: &SourceMap) -> String {
     let report = JsonReport {
         diagnostics: diagnostics
             .iter()
-            .map(|d| JsonDiagnostic {
-                code: d.code,
-                severity: d.severity,
-                message: &d.message,
-                primary: json_label(&d.primary, sources),
-                labels: d.labels.iter().map(|l| json_label(l, sources)).collect(),
-                hint: d.hint.as_deref(),
+            .map(|d| {
+                let primary = json_label(&d.primary, sources);
+                JsonDiagnostic {
+                    code: d.code,
+                    severity: d.severity,
+                    message: &d.message,
+                    file: primary.file,
+                    line: primary.line,
+                    column: primary.column,
+                    end_line: primary.end_line,
+                    end_column: primary.end_column,
+                    start: primary.start,
+                    end: primary.end,
+                    label: primary.message,
+                    labels: d.labels.iter().map(|l| json_label(l, sources)).collect(),
+                    hint: d.hint.as_deref(),
+                }
             })
             .collect(),
         errors: diagnostics.iter().filter(|d| d.severity == Severity::Error).count(),

@@ -217,26 +217,78 @@ pub struct Stmt {
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub enum StmtKind {
-    Let { name: Ident, ty: Option<TypeExpr>, value: Rhs },
-    Goto { target: Expr },
-    Localize { station: Expr, strategy: Vec<Ident>, arm: Option<Ident> },
-    Pick { item: ItemDecl, from: Expr, arm: Ident },
-    Place { item: Ident, at: Expr, arm: Ident },
-    Grip { item: Option<ItemDecl>, arm: Ident },
-    Release { item: Option<Ident>, arm: Ident },
-    Move { arm: Ident, to: Expr, speed: Option<Expr> },
-    Repeat { count: Expr, body: Body },
-    RepeatUntil { cond: Expr, body: Body },
-    For { var: Ident, iter: Rhs, body: Body },
-    If { branches: Vec<(Expr, Body)>, else_body: Option<Body> },
-    Wait { duration: Expr },
-    WaitFor { trigger: Expr },
-    Log { args: Vec<Expr> },
-    Assert { cond: Expr, message: Option<Expr> },
+    Let {
+        name: Ident,
+        ty: Option<TypeExpr>,
+        value: Rhs,
+    },
+    Goto {
+        target: Expr,
+    },
+    Localize {
+        station: Expr,
+        strategy: Vec<Ident>,
+        arm: Option<Ident>,
+    },
+    Pick {
+        item: ItemDecl,
+        from: Expr,
+        arm: Ident,
+    },
+    Place {
+        item: Ident,
+        at: Expr,
+        arm: Ident,
+    },
+    Grip {
+        item: Option<ItemDecl>,
+        arm: Ident,
+    },
+    Release {
+        item: Option<Ident>,
+        arm: Ident,
+    },
+    Move {
+        arm: Ident,
+        to: Expr,
+        speed: Option<Expr>,
+    },
+    Repeat {
+        count: Expr,
+        body: Body,
+    },
+    RepeatUntil {
+        cond: Expr,
+        body: Body,
+    },
+    For {
+        var: Ident,
+        iter: Rhs,
+        body: Body,
+    },
+    If {
+        branches: Vec<(Expr, Body)>,
+        else_body: Option<Body>,
+    },
+    Wait {
+        duration: Expr,
+    },
+    WaitFor {
+        trigger: Expr,
+    },
+    Log {
+        args: Vec<Expr>,
+    },
+    Assert {
+        cond: Expr,
+        message: Option<Expr>,
+    },
     Scan(Scan),
     Measure(Measure),
     /// `station.action`, e.g. `pipetting.run`.
-    Action { target: Path },
+    Action {
+        target: Path,
+    },
 }
 
 /// The right-hand side of `let` and the list of `for`.
@@ -293,21 +345,46 @@ pub enum ExprKind {
     /// A plain number, as written (`5`, `1.5`).
     Number(String),
     /// A number with a unit, as written (`12.5 mm`).
-    Quantity { value: String, unit: Ident },
+    Quantity {
+        value: String,
+        unit: Ident,
+    },
     Text(String),
     Bool(bool),
     Name(String),
-    Member { base: Box<Expr>, name: Ident },
-    Index { base: Box<Expr>, index: Box<Expr> },
-    Call { callee: Box<Expr>, args: Vec<Arg> },
+    Member {
+        base: Box<Expr>,
+        name: Ident,
+    },
+    Index {
+        base: Box<Expr>,
+        index: Box<Expr>,
+    },
+    Call {
+        callee: Box<Expr>,
+        args: Vec<Arg>,
+    },
     List(Vec<Expr>),
     /// `(a, b, c)` with an optional unit: `(10, 20, 0) mm`. `(a)` without a unit is grouping
     /// and never reaches the tree as a tuple.
-    Tuple { items: Vec<Expr>, unit: Option<Ident> },
-    Unary { op: UnaryOp, operand: Box<Expr> },
-    Binary { op: BinaryOp, lhs: Box<Expr>, rhs: Box<Expr> },
+    Tuple {
+        items: Vec<Expr>,
+        unit: Option<Ident>,
+    },
+    Unary {
+        op: UnaryOp,
+        operand: Box<Expr>,
+    },
+    Binary {
+        op: BinaryOp,
+        lhs: Box<Expr>,
+        rhs: Box<Expr>,
+    },
     /// `VALUE in FRAME`, e.g. `pose(x: 10 mm) in world`.
-    InFrame { value: Box<Expr>, frame: Path },
+    InFrame {
+        value: Box<Expr>,
+        frame: Path,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -357,9 +434,6 @@ impl BinaryOp {
     }
 
     pub fn is_comparison(self) -> bool {
-        matches!(
-            self,
-            BinaryOp::Eq | BinaryOp::Ne | BinaryOp::Lt | BinaryOp::Le | BinaryOp::Gt | BinaryOp::Ge
-        )
+        matches!(self, BinaryOp::Eq | BinaryOp::Ne | BinaryOp::Lt | BinaryOp::Le | BinaryOp::Gt | BinaryOp::Ge)
     }
 }

@@ -70,8 +70,12 @@ fn articles(text: &str) -> String {
     let mut out = String::with_capacity(text.len() + 8);
     let mut rest = text;
     let mut at_word_start = true;
+    let mut in_code = false;
     while let Some(c) = rest.chars().next() {
-        if at_word_start && rest.starts_with("a ") {
+        if c == '`' {
+            in_code = !in_code;
+        }
+        if at_word_start && !in_code && rest.starts_with("a ") {
             let next = &rest[2..];
             if takes_an(next) {
                 out.push_str("an ");
@@ -107,5 +111,6 @@ mod tests {
         assert_eq!(articles("a unit"), "a unit");
         assert_eq!(articles("data angle"), "data angle");
         assert_eq!(articles("a `arm`"), "a `arm`");
+        assert_eq!(articles("write `localize a using cv`"), "write `localize a using cv`");
     }
 }

@@ -9,7 +9,7 @@ mod parser;
 pub mod span;
 
 pub use diagnostic::{Diagnostic, Label, Severity};
-pub use parser::{parse, parse_expression, MAX_NESTING};
+pub use parser::{parse, parse_expression, MAX_EXPRESSION_DEPTH, MAX_NESTING};
 pub use span::{FileId, Span};
 
 /// The generated pest parser. Public so that tools (the formatter, tests) can walk raw pairs.
@@ -19,26 +19,35 @@ pub struct LabParser;
 
 /// The keywords of the language, which cannot be used as names.
 pub const KEYWORDS: &[&str] = &[
-    "use", "lab", "protocol", "script", "fn", "let", "goto", "localize", "using", "with", "pick",
-    "from", "place", "at", "grip", "release", "move", "to", "repeat", "until", "for", "in", "if",
-    "else", "scan", "on", "wait", "measure", "over", "frames", "reject", "failure", "retry",
-    "recover", "log", "assert", "and", "or", "not", "true", "false", "of", "action", "takes", "as",
+    "use", "lab", "protocol", "script", "fn", "let", "goto", "localize", "using", "with", "pick", "from", "place", "at", "grip", "release",
+    "move", "to", "repeat", "until", "for", "in", "if", "else", "scan", "on", "wait", "measure", "over", "frames", "reject", "failure",
+    "retry", "recover", "log", "assert", "and", "or", "not", "true", "false", "of", "action", "takes", "as",
 ];
 
-/// Levenshtein distance over characters; used for "did you mean" suggestions.
+/// Edit distance counting insertions, deletions, substitutions and swaps of neighbours (the
+/// optimal string alignment distance), so `rakc` is one edit from `rack`.
 pub fn edit_distance(a: &str, b: &str) -> usize {
+    let a: Vec<char> = a.chars().collect();
     let b: Vec<char> = b.chars().collect();
-    let mut previous: Vec<usize> = (0..=b.len()).collect();
-    let mut current = vec![0; b.len() + 1];
-    for (i, ca) in a.chars().enumerate() {
-        current[0] = i + 1;
-        for (j, cb) in b.iter().enumerate() {
-            let substitution = previous[j] + usize::from(ca != *cb);
-            current[j + 1] = substitution.min(previous[j + 1] + 1).min(current[j] + 1);
-        }
-        std::mem::swap(&mut previous, &mut current);
+    let width = b.len() + 1;
+    let mut d = vec![0usize; (a.len() + 1) * width];
+    for i in 0..=a.len() {
+        d[i * width] = i;
     }
-    previous[b.len()]
+    for (j, slot) in d.iter_mut().enumerate().take(width) {
+        *slot = j;
+    }
+    for i in 1..=a.len() {
+        for j in 1..=b.len() {
+            let cost = usize::from(a[i - 1] != b[j - 1]);
+            let mut best = (d[(i - 1) * width + j] + 1).min(d[i * width + j - 1] + 1).min(d[(i - 1) * width + j - 1] + cost);
+            if i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1] {
+                best = best.min(d[(i - 2) * width + j - 2] + 1);
+            }
+            d[i * width + j] = best;
+        }
+    }
+    d[a.len() * width + b.len()]
 }
 
 /// The closest candidate to `name` within a distance that still reads as a typo.
@@ -51,4 +60,23 @@ pub fn did_you_mean<'a>(name: &str, candidates: impl IntoIterator<Item = &'a str
         .filter(|(d, _)| *d <= limit)
         .min_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(b.1)))
         .map(|(_, c)| c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{did_you_mean, edit_distance};
+
+    #[test]
+    fn distances_count_swaps_as_one_edit() {
+        assert_eq!(edit_distance("rakc", "rack"), 1);
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+        assert_eq!(edit_distance("", "abc"), 3);
+        assert_eq!(edit_distance("same", "same"), 0);
+    }
+
+    #[test]
+    fn suggestions_stay_close() {
+        assert_eq!(did_you_mean("pipeting", ["pipetting", "sealer"]), Some("pipetting"));
+        assert_eq!(did_you_mean("xyz", ["pipetting", "sealer"]), None);
+    }
 }

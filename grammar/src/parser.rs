@@ -15,6 +15,10 @@ use pest::Parser;
 /// The deepest nesting of brackets, braces and parentheses a file may have.
 pub const MAX_NESTING: usize = 100;
 
+/// The deepest expression tree the parser builds: operator chains count as deep as they are
+/// long (`-(-(-x))`, `a + b + c` nest), so later passes can recurse over any tree safely.
+pub const MAX_EXPRESSION_DEPTH: usize = 200;
+
 /// Parses one file. `file` is stamped on every span.
 pub fn parse(file: FileId, source: &str) -> Result<Module, Box<Diagnostic>> {
     check_nesting(file, source)?;
@@ -22,7 +26,7 @@ pub fn parse(file: FileId, source: &str) -> Result<Module, Box<Diagnostic>> {
         Ok(pairs) => pairs,
         Err(_) => return Err(Box::new(syntax_error(file, source))),
     };
-    let builder = Builder { file, source };
+    let builder = Builder::new(file, source);
     let Some(file_pair) = pairs.next() else {
         return Err(builder.bug(0, "the parser produced no tree"));
     };
@@ -39,10 +43,15 @@ pub fn parse_expression(file: FileId, source: &str) -> Result<Expr, Box<Diagnost
             let found = found_at(source, position);
             let found_words = if found.is_empty() { "end of input".to_string() } else { format!("`{found}`") };
             let span = Span::new(file, position, position + found.len());
-            return Err(Box::new(Diagnostic::error("E0001", format!("expected an expression, found {found_words}"), span, "not an expression")));
+            return Err(Box::new(Diagnostic::error(
+                "E0001",
+                format!("expected an expression, found {found_words}"),
+                span,
+                "not an expression",
+            )));
         }
     };
-    let builder = Builder { file, source };
+    let builder = Builder::new(file, source);
     let Some(top) = pairs.next() else {
         return Err(builder.bug(0, "the parser produced no tree"));
     };
@@ -148,11 +157,7 @@ fn syntax_error(file: FileId, source: &str) -> Diagnostic {
     } else {
         format!("expected {}, found {found_words}", join_or(&expected))
     };
-    let label = if expected.is_empty() {
-        "not expected here".to_string()
-    } else {
-        format!("expected {} here", join_or(&expected))
-    };
+    let label = if expected.is_empty() { "not expected here".to_string() } else { format!("expected {} here", join_or(&expected)) };
     let mut diagnostic = Diagnostic::error("E0001", message, span, label);
     if let Some(keyword) = similar_keyword(&found, &expected).or_else(|| misspelt_keyword(source, position).map(String::from)) {
         diagnostic = diagnostic.with_hint(format!("did you mean `{keyword}`?"));
@@ -194,8 +199,15 @@ fn rule_words(rule: Rule) -> Option<Expected> {
         Rule::decl => Expected::Declaration,
         Rule::type_expr => Expected::Type,
         Rule::EOI => Expected::EndOfFile,
-        Rule::expr | Rule::expr_and | Rule::expr_not | Rule::expr_cmp | Rule::expr_add
-        | Rule::expr_mul | Rule::expr_neg | Rule::postfix | Rule::value => Expected::Expression,
+        Rule::expr
+        | Rule::expr_and
+        | Rule::expr_not
+        | Rule::expr_cmp
+        | Rule::expr_add
+        | Rule::expr_mul
+        | Rule::expr_neg
+        | Rule::postfix
+        | Rule::value => Expected::Expression,
         _ => return None,
     })
 }
@@ -217,9 +229,7 @@ enum Expected {
 
 /// Tokens that only continue an expression already written. When something else is expected
 /// too, they are left out: after `from rack` the interesting news is `with`, not `+`.
-const CONTINUATIONS: &[&str] = &[
-    "in", "and", "or", "!=", "(", "*", "+", "-", ".", "/", "<", "<=", "==", ">", ">=", "[",
-];
+const CONTINUATIONS: &[&str] = &["in", "and", "or", "!=", "(", "*", "+", "-", ".", "/", "<", "<=", "==", ">", ">=", "["];
 
 /// Tokens that start an expression.
 const STARTERS: &[&str] = &["(", "-", "[", "true", "false", "not"];
@@ -309,10 +319,7 @@ fn similar_keyword(found: &str, expected: &[String]) -> Option<String> {
 /// A word just before the error that looks like a misspelt keyword (`protocl`, `reapeat`).
 fn misspelt_keyword(source: &str, position: usize) -> Option<&'static str> {
     let before = source.get(..position)?;
-    let words = before
-        .rsplit(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
-        .filter(|w| !w.is_empty())
-        .take(3);
+    let words = before.rsplit(|c: char| !(c.is_ascii_alphanumeric() || c == '_')).filter(|w| !w.is_empty()).take(3);
     for word in words {
         if crate::KEYWORDS.contains(&word) {
             return None;
@@ -378,6 +385,20 @@ fn trim_trivia(source: &str, start: usize, end: usize) -> usize {
 struct Builder<'s> {
     file: FileId,
     source: &'s str,
+    /// How much deeper the expression being built may go.
+    depth_left: std::cell::Cell<usize>,
+}
+
+/// Gives back the depth an expression used when it is built.
+struct DepthGuard<'a> {
+    cell: &'a std::cell::Cell<usize>,
+    restore: usize,
+}
+
+impl Drop for DepthGuard<'_> {
+    fn drop(&mut self) {
+        self.cell.set(self.restore);
+    }
 }
 
 type BuildResult<T> = std::result::Result<T, Box<Diagnostic>>;
@@ -385,14 +406,44 @@ type BuildResult<T> = std::result::Result<T, Box<Diagnostic>>;
 fn is_keyword(rule: Rule) -> bool {
     matches!(
         rule,
-        Rule::kw_use | Rule::kw_lab | Rule::kw_protocol | Rule::kw_let | Rule::kw_goto
-            | Rule::kw_localize | Rule::kw_using | Rule::kw_with | Rule::kw_pick | Rule::kw_from
-            | Rule::kw_place | Rule::kw_at | Rule::kw_grip | Rule::kw_release | Rule::kw_move
-            | Rule::kw_to | Rule::kw_speed | Rule::kw_repeat | Rule::kw_until | Rule::kw_for
-            | Rule::kw_in | Rule::kw_if | Rule::kw_else | Rule::kw_scan | Rule::kw_on
-            | Rule::kw_wait | Rule::kw_measure | Rule::kw_over | Rule::kw_frames
-            | Rule::kw_reject | Rule::kw_failure | Rule::kw_retry | Rule::kw_recover
-            | Rule::kw_log | Rule::kw_assert | Rule::kw_action | Rule::kw_takes | Rule::kw_as
+        Rule::kw_use
+            | Rule::kw_lab
+            | Rule::kw_protocol
+            | Rule::kw_let
+            | Rule::kw_goto
+            | Rule::kw_localize
+            | Rule::kw_using
+            | Rule::kw_with
+            | Rule::kw_pick
+            | Rule::kw_from
+            | Rule::kw_place
+            | Rule::kw_at
+            | Rule::kw_grip
+            | Rule::kw_release
+            | Rule::kw_move
+            | Rule::kw_to
+            | Rule::kw_speed
+            | Rule::kw_repeat
+            | Rule::kw_until
+            | Rule::kw_for
+            | Rule::kw_in
+            | Rule::kw_if
+            | Rule::kw_else
+            | Rule::kw_scan
+            | Rule::kw_on
+            | Rule::kw_wait
+            | Rule::kw_measure
+            | Rule::kw_over
+            | Rule::kw_frames
+            | Rule::kw_reject
+            | Rule::kw_failure
+            | Rule::kw_retry
+            | Rule::kw_recover
+            | Rule::kw_log
+            | Rule::kw_assert
+            | Rule::kw_action
+            | Rule::kw_takes
+            | Rule::kw_as
             | Rule::kw_of
     )
 }
@@ -442,6 +493,28 @@ impl<'i> Iterator for Children<'i> {
 }
 
 impl<'s> Builder<'s> {
+    fn new(file: FileId, source: &'s str) -> Builder<'s> {
+        Builder { file, source, depth_left: std::cell::Cell::new(MAX_EXPRESSION_DEPTH) }
+    }
+
+    /// Takes `levels` of expression depth for as long as the guard lives.
+    fn descend(&self, levels: usize, pair: &Pair<Rule>) -> BuildResult<DepthGuard<'_>> {
+        let left = self.depth_left.get();
+        if levels >= left {
+            return Err(Box::new(
+                Diagnostic::error(
+                    "E0002",
+                    format!("this expression nests deeper than {MAX_EXPRESSION_DEPTH} levels"),
+                    Span::new(self.file, pair.as_span().start(), pair.as_span().start() + 1),
+                    "too deep from here",
+                )
+                .with_hint("split it with `let` into smaller expressions"),
+            ));
+        }
+        self.depth_left.set(left - levels);
+        Ok(DepthGuard { cell: &self.depth_left, restore: left })
+    }
+
     /// The pair's span without the whitespace and comments pest consumed after its last token.
     fn span(&self, pair: &Pair<Rule>) -> Span {
         let s = pair.as_span();
@@ -449,13 +522,15 @@ impl<'s> Builder<'s> {
     }
 
     fn bug(&self, offset: usize, what: &str) -> Box<Diagnostic> {
-        Box::new(Diagnostic::error(
-            "E0001",
-            format!("internal parser error: {what}"),
-            Span::new(self.file, offset, offset),
-            "the parser could not build a tree here",
+        Box::new(
+            Diagnostic::error(
+                "E0001",
+                format!("internal parser error: {what}"),
+                Span::new(self.file, offset, offset),
+                "the parser could not build a tree here",
+            )
+            .with_hint("this is a bug in labflow; please report it with the file"),
         )
-        .with_hint("this is a bug in labflow; please report it with the file"))
     }
 
     fn unexpected(&self, pair: &Pair<Rule>) -> Box<Diagnostic> {
@@ -520,9 +595,7 @@ impl<'s> Builder<'s> {
                     match part.as_rule() {
                         Rule::ident => segments.push(self.ident(part)),
                         Rule::use_glob => tail = UseTail::All(self.span(&part)),
-                        Rule::use_group => {
-                            tail = UseTail::Group(Children::new(part).map(|p| self.ident(p)).collect())
-                        }
+                        Rule::use_group => tail = UseTail::Group(Children::new(part).map(|p| self.ident(p)).collect()),
                         _ => return Err(self.unexpected(&part)),
                     }
                 }
@@ -850,6 +923,7 @@ impl<'s> Builder<'s> {
     // --- expressions ---------------------------------------------------------------------
 
     fn expr(&self, pair: Pair<Rule>) -> BuildResult<Expr> {
+        let _depth = self.descend(1, &pair)?;
         match pair.as_rule() {
             Rule::expr | Rule::expr_and | Rule::expr_add | Rule::expr_mul | Rule::expr_cmp => self.binary_chain(pair),
             Rule::expr_not | Rule::expr_neg => self.prefixed(pair),
@@ -860,6 +934,8 @@ impl<'s> Builder<'s> {
 
     /// `a op b op c`, left-associative.
     fn binary_chain(&self, pair: Pair<Rule>) -> BuildResult<Expr> {
+        let operators = pair.clone().into_inner().count() / 2;
+        let _depth = self.descend(operators, &pair)?;
         let mut c = Children::new(pair);
         let mut lhs = self.expr(c.expect(self)?)?;
         while let Some(op) = c.next() {
@@ -887,6 +963,8 @@ impl<'s> Builder<'s> {
 
     /// `not not x` or `- - x`: the operators are collected, then applied innermost first.
     fn prefixed(&self, pair: Pair<Rule>) -> BuildResult<Expr> {
+        let operators = pair.clone().into_inner().count().saturating_sub(1);
+        let _depth = self.descend(operators, &pair)?;
         let mut ops = Vec::new();
         let mut operand = None;
         for child in Children::new(pair) {
@@ -905,20 +983,16 @@ impl<'s> Builder<'s> {
     }
 
     fn postfix(&self, pair: Pair<Rule>) -> BuildResult<Expr> {
+        let operators = pair.clone().into_inner().count().saturating_sub(1);
+        let _depth = self.descend(operators, &pair)?;
         let mut c = Children::new(pair);
         let mut expr = self.primary(c.expect(self)?)?;
         for op in c {
             let op_span = self.span(&op);
             let span = expr.span.to(op_span);
             let kind = match op.as_rule() {
-                Rule::member => ExprKind::Member {
-                    base: Box::new(expr),
-                    name: self.ident(Children::new(op).expect(self)?),
-                },
-                Rule::index => ExprKind::Index {
-                    base: Box::new(expr),
-                    index: Box::new(self.expr(Children::new(op).expect(self)?)?),
-                },
+                Rule::member => ExprKind::Member { base: Box::new(expr), name: self.ident(Children::new(op).expect(self)?) },
+                Rule::index => ExprKind::Index { base: Box::new(expr), index: Box::new(self.expr(Children::new(op).expect(self)?)?) },
                 Rule::call => {
                     let mut args = Vec::new();
                     for arg in Children::new(op) {
@@ -933,10 +1007,7 @@ impl<'s> Builder<'s> {
                     }
                     ExprKind::Call { callee: Box::new(expr), args }
                 }
-                Rule::frame_suffix => ExprKind::InFrame {
-                    value: Box::new(expr),
-                    frame: self.path(Children::new(op).expect(self)?),
-                },
+                Rule::frame_suffix => ExprKind::InFrame { value: Box::new(expr), frame: self.path(Children::new(op).expect(self)?) },
                 _ => return Err(self.unexpected(&op)),
             };
             expr = Expr { kind, span };

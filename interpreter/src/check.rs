@@ -20,7 +20,7 @@ use std::collections::{BTreeSet, HashMap};
 
 /// Statement visits allowed for one program before the checker gives up (`W0002`). Real
 /// protocols use a tiny fraction; this only bounds pathological nesting.
-pub const FUEL: u64 = 5_000_000;
+pub const FUEL: u64 = 1_000_000;
 
 /// Lists longer than this are not followed element by element.
 const UNROLL_LIMIT: usize = 256;
@@ -83,7 +83,8 @@ fn join_all(states: &[State]) -> Option<State> {
 }
 
 fn instrument_state_names(bits: u8) -> String {
-    let names = [(IDLE, "idle"), (RECEIVING, "open to receive"), (LOADED, "loaded"), (DONE, "done running"), (GIVING, "presenting the plate")];
+    let names =
+        [(IDLE, "idle"), (RECEIVING, "open to receive"), (LOADED, "loaded"), (DONE, "done running"), (GIVING, "presenting the plate")];
     let parts: Vec<&str> = names.iter().filter(|(b, _)| bits & b != 0).map(|(_, n)| *n).collect();
     parts.join(" or ")
 }
@@ -197,8 +198,12 @@ impl<'a> Checker<'a> {
         Eval { lab, names: &mut names, diagnostics }.require_quantity(typed, dim, span, what)
     }
 
+    /// Binds a name in the innermost scope. Items (what `pick` and `grip` name) are physical
+    /// objects, not values: their names stay known for the rest of the protocol, so that
+    /// `if c { pick plate: ... } else { pick plate: ... }` can be followed by `place plate`.
     fn bind(&mut self, name: &Ident, typed: Typed, item: bool) {
-        if let Some(scope) = self.scopes.last_mut() {
+        let scope = if item { self.scopes.first_mut() } else { self.scopes.last_mut() };
+        if let Some(scope) = scope {
             scope.insert(name.name.clone(), Binding { typed, def: name.span, item });
         }
     }
@@ -231,8 +236,13 @@ impl<'a> Checker<'a> {
         for param in &protocol.params {
             if let Some(first) = seen.get(param.name.name.as_str()) {
                 self.diagnostics.push(
-                    Diagnostic::error("E0102", format!("parameter `{}` is declared twice", param.name.name), param.name.span, "declared again")
-                        .with_label(*first, "first declared here"),
+                    Diagnostic::error(
+                        "E0102",
+                        format!("parameter `{}` is declared twice", param.name.name),
+                        param.name.span,
+                        "declared again",
+                    )
+                    .with_label(*first, "first declared here"),
                 );
                 continue;
             }
@@ -300,9 +310,12 @@ impl<'a> Checker<'a> {
                 Diagnostic::error("E0208", format!("{what} is a {} and needs a unit", d.name()), span, "no unit")
                     .with_hint(format!("write e.g. `{}`", crate::eval::example_unit(*d))),
             ),
-            (Ty::Quantity(found), Ty::Quantity(want)) => {
-                self.error("E0202", format!("{what} must be a {}, not a {}", want.name(), found.name()), span, format!("a {}", found.name()))
-            }
+            (Ty::Quantity(found), Ty::Quantity(want)) => self.error(
+                "E0202",
+                format!("{what} must be a {}, not a {}", want.name(), found.name()),
+                span,
+                format!("a {}", found.name()),
+            ),
             (found, want) => self.error("E0201", format!("{what} must be a {want}, not a {found}"), span, format!("a {found}")),
         }
         false
@@ -392,8 +405,13 @@ impl<'a> Checker<'a> {
             Some(recover) => {
                 let Some(failed) = join_all(&failures) else {
                     self.diagnostics.push(
-                        Diagnostic::warning("W0602", "nothing in this statement can fail, so this `recover` never runs", recover.span, "never runs")
-                            .with_label(stmt.head_span, "cannot fail"),
+                        Diagnostic::warning(
+                            "W0602",
+                            "nothing in this statement can fail, so this `recover` never runs",
+                            recover.span,
+                            "never runs",
+                        )
+                        .with_label(stmt.head_span, "cannot fail"),
                     );
                     return out;
                 };
@@ -462,8 +480,13 @@ impl<'a> Checker<'a> {
                             self.error("E0205", "a speed must be larger than zero", speed.span, "not positive");
                         } else if let Some(limit) = limit.filter(|l| value > *l) {
                             self.diagnostics.push(
-                                Diagnostic::error("E0205", format!("{} mm/s is above `{}`'s limit of {} mm/s", fmt(value), arm.name, fmt(limit)), speed.span, "too fast")
-                                    .with_hint("lower the speed, or raise the arm's `max_speed` if the cell allows it"),
+                                Diagnostic::error(
+                                    "E0205",
+                                    format!("{} mm/s is above `{}`'s limit of {} mm/s", fmt(value), arm.name, fmt(limit)),
+                                    speed.span,
+                                    "too fast",
+                                )
+                                .with_hint("lower the speed, or raise the arm's `max_speed` if the cell allows it"),
                             );
                         }
                     }
@@ -478,7 +501,7 @@ impl<'a> Checker<'a> {
                         self.diagnostics.push(Diagnostic::warning("W0704", "`repeat 0` never runs its body", count.span, "zero times"));
                         state
                     }
-                    Some(_) => self.loop_body(body, state, true, None),
+                    Some(n) => self.repeat_known(body, state, n),
                     None => self.loop_body(body, state, false, None),
                 }
             }
@@ -549,8 +572,13 @@ impl<'a> Checker<'a> {
                 match &typed.ty {
                     Ty::Unknown | Ty::Trigger | Ty::Entity(Kind::Button) => {}
                     other => self.diagnostics.push(
-                        Diagnostic::error("E0201", format!("`wait for` waits on a button or a trigger, not a {other}"), trigger.span, "not a trigger")
-                            .with_hint("write e.g. `wait for pls.button`, or `wait 10 s` to wait a time"),
+                        Diagnostic::error(
+                            "E0201",
+                            format!("`wait for` waits on a button or a trigger, not a {other}"),
+                            trigger.span,
+                            "not a trigger",
+                        )
+                        .with_hint("write e.g. `wait for pls.button`, or `wait 10 s` to wait a time"),
                     ),
                 }
                 state
@@ -605,10 +633,35 @@ impl<'a> Checker<'a> {
         }
     }
 
+    /// `repeat N` with N known: the body is followed iteration by iteration, as precisely as N
+    /// copies would be, until its state stops changing (then further iterations change nothing);
+    /// past [`UNROLL_LIMIT`] iterations the rest is a fixed point.
+    fn repeat_known(&mut self, body: &Body, entry: State, count: u64) -> State {
+        let mut state = entry;
+        let mut done = 0u64;
+        while done < count {
+            if done as usize >= UNROLL_LIMIT || self.out_of_fuel {
+                return self.loop_body(body, state, true, None);
+            }
+            let next = self.block(body, state.clone());
+            done += 1;
+            if next == state {
+                break;
+            }
+            state = next;
+        }
+        state
+    }
+
     /// `repeat until` a condition that the body never changes would never end.
     fn check_termination(&mut self, cond: &Expr, typed: &Typed, body: &Body) {
         if let Some(Value::Bool(false)) = typed.value {
-            self.diagnostics.push(Diagnostic::warning("W0701", "this loop never ends: its condition is always false", cond.span, "always false"));
+            self.diagnostics.push(Diagnostic::warning(
+                "W0701",
+                "this loop never ends: its condition is always false",
+                cond.span,
+                "always false",
+            ));
             return;
         }
         let mut zones = Vec::new();
@@ -616,8 +669,13 @@ impl<'a> Checker<'a> {
         for (zone, span) in zones {
             if !body_scans(body, &zone) {
                 self.diagnostics.push(
-                    Diagnostic::warning("W0701", format!("this loop may never end: nothing in it scans `{zone}`, so `{zone}.empty` never changes"), span, "never updated")
-                        .with_hint(format!("scan the zone in the loop, e.g. `let items = scan qr on {zone} with CAMERA`")),
+                    Diagnostic::warning(
+                        "W0701",
+                        format!("this loop may never end: nothing in it scans `{zone}`, so `{zone}.empty` never changes"),
+                        span,
+                        "never updated",
+                    )
+                    .with_hint(format!("scan the zone in the loop, e.g. `let items = scan qr on {zone} with CAMERA`")),
                 );
             }
         }
@@ -668,8 +726,13 @@ impl<'a> Checker<'a> {
         let station_name = self.lab.stations[station].name.clone();
         if self.lab.stations[station].dock.is_none() {
             self.diagnostics.push(
-                Diagnostic::error("E0307", format!("station `{station_name}` has no dock for base `{}` to drive to", base.name), target.span, "no dock")
-                    .with_hint(format!("add `dock: \"WAYPOINT\"` to station `{station_name}`")),
+                Diagnostic::error(
+                    "E0307",
+                    format!("station `{station_name}` has no dock for base `{}` to drive to", base.name),
+                    target.span,
+                    "no dock",
+                )
+                .with_hint(format!("add `dock: \"WAYPOINT\"` to station `{station_name}`")),
             );
             return state;
         }
@@ -714,8 +777,13 @@ impl<'a> Checker<'a> {
         }
         if has("touch") && !has("vl") && !has("cv") {
             self.diagnostics.push(
-                Diagnostic::error("E0305", "touching needs a rough pose first, from the docking marker or from the camera", strategy_span, "no rough pose")
-                    .with_hint("write `cv + touch` or `vl + touch`"),
+                Diagnostic::error(
+                    "E0305",
+                    "touching needs a rough pose first, from the docking marker or from the camera",
+                    strategy_span,
+                    "no rough pose",
+                )
+                .with_hint("write `cv + touch` or `vl + touch`"),
             );
         }
         let mut needs_arm = false;
@@ -730,8 +798,13 @@ impl<'a> Checker<'a> {
                     .map(|(n, _)| *n)
                     .collect();
                 self.diagnostics.push(
-                    Diagnostic::error("E0305", format!("`vl` localization of `{name}` needs its {}", missing.join(" and ")), strategy_span, "missing")
-                        .with_hint("`vl_marker` is the docking marker; `at` is the instrument's pose in `world` when docked"),
+                    Diagnostic::error(
+                        "E0305",
+                        format!("`vl` localization of `{name}` needs its {}", missing.join(" and ")),
+                        strategy_span,
+                        "missing",
+                    )
+                    .with_hint("`vl_marker` is the docking marker; `at` is the instrument's pose in `world` when docked"),
                 );
             }
         }
@@ -739,18 +812,28 @@ impl<'a> Checker<'a> {
             needs_arm = true;
             if station_model.marker.is_none() {
                 self.diagnostics.push(
-                    Diagnostic::error("E0305", format!("`cv` localization of `{name}` needs its fiducial marker"), strategy_span, "no marker")
-                        .with_hint("add e.g. `marker: aruco(id: 11, size: 30 mm, dict: \"4x4_50\")` to the station"),
+                    Diagnostic::error(
+                        "E0305",
+                        format!("`cv` localization of `{name}` needs its fiducial marker"),
+                        strategy_span,
+                        "no marker",
+                    )
+                    .with_hint("add e.g. `marker: aruco(id: 11, size: 30 mm, dict: \"4x4_50\")` to the station"),
                 );
             }
             if let Some(a) = arm_index {
                 let arm_model = &self.lab.arms[a];
-                let has_camera = arm_model.camera.is_some()
-                    || self.lab.cameras.iter().any(|c| c.on == Some(Frame::ArmTool(arm_model.name.clone())));
+                let has_camera =
+                    arm_model.camera.is_some() || self.lab.cameras.iter().any(|c| c.on == Some(Frame::ArmTool(arm_model.name.clone())));
                 if !has_camera {
                     self.diagnostics.push(
-                        Diagnostic::error("E0405", format!("arm `{}` carries no camera to see the marker", arm_model.name), arm.map(|a| a.span).unwrap_or(span), "no camera")
-                            .with_hint("give the arm a camera (`camera: NAME`), or localize with an arm that has one"),
+                        Diagnostic::error(
+                            "E0405",
+                            format!("arm `{}` carries no camera to see the marker", arm_model.name),
+                            arm.map(|a| a.span).unwrap_or(span),
+                            "no camera",
+                        )
+                        .with_hint("give the arm a camera (`camera: NAME`), or localize with an arm that has one"),
                     );
                 }
             }
@@ -759,24 +842,33 @@ impl<'a> Checker<'a> {
             needs_arm = true;
             if station_model.touch.is_none() {
                 self.diagnostics.push(
-                    Diagnostic::error("E0305", format!("`touch` localization of `{name}` needs its touch points"), strategy_span, "no touch points")
-                        .with_hint("add `touch in marker { top: ..., front: ..., side: ... }` to the station"),
+                    Diagnostic::error(
+                        "E0305",
+                        format!("`touch` localization of `{name}` needs its touch points"),
+                        strategy_span,
+                        "no touch points",
+                    )
+                    .with_hint("add `touch in marker { top: ..., front: ..., side: ... }` to the station"),
                 );
             }
             if let Some(a) = arm_index {
                 let arm_model = &self.lab.arms[a];
                 if !matches!(arm_model.tool, Some(Tool::Probe { .. })) {
                     self.diagnostics.push(
-                        Diagnostic::error("E0405", format!("arm `{}` has no touch probe", arm_model.name), arm.map(|a| a.span).unwrap_or(span), "no probe")
-                            .with_hint("give the arm `tool: probe { tip: 10 mm, stem: 30 mm }`, or touch with an arm that has one"),
+                        Diagnostic::error(
+                            "E0405",
+                            format!("arm `{}` has no touch probe", arm_model.name),
+                            arm.map(|a| a.span).unwrap_or(span),
+                            "no probe",
+                        )
+                        .with_hint("give the arm `tool: probe { tip: 10 mm, stem: 30 mm }`, or touch with an arm that has one"),
                     );
                 }
             }
         }
         if needs_arm && arm.is_none() {
-            self.diagnostics.push(
-                Diagnostic::error("E0305", "this localization uses an arm: say which", span, "no arm").with_hint("add `with ARM`"),
-            );
+            self.diagnostics
+                .push(Diagnostic::error("E0305", "this localization uses an arm: say which", span, "no arm").with_hint("add `with ARM`"));
         }
         // On a mobile base, the station must be where the base is.
         if !self.lab.bases.is_empty() && station_model.dock.is_some() && !state.base_at.iter().all(|at| *at == Some(station)) {
@@ -791,8 +883,13 @@ impl<'a> Checker<'a> {
                 .collect();
             let may = if state.base_at.contains(&Some(station)) { "may be" } else { "is" };
             self.diagnostics.push(
-                Diagnostic::error("E0306", format!("the base {may} {} when `{name}` is localized", elsewhere.join(" or ")), station_expr.span, "not docked here")
-                    .with_hint(format!("`goto {name}` first")),
+                Diagnostic::error(
+                    "E0306",
+                    format!("the base {may} {} when `{name}` is localized", elsewhere.join(" or ")),
+                    station_expr.span,
+                    "not docked here",
+                )
+                .with_hint(format!("`goto {name}` first")),
             );
         }
         self.may_fail("localize", span, state.clone());
@@ -811,7 +908,12 @@ impl<'a> Checker<'a> {
         let station_model = &self.lab.stations[station];
         let Some(action_model) = station_model.action(&action.name) else {
             let names: Vec<&str> = station_model.actions.iter().map(|a| a.name.as_str()).collect();
-            let mut d = Diagnostic::error("E0110", format!("station `{}` has no action `{}`", station_model.name, action.name), action.span, "no such action");
+            let mut d = Diagnostic::error(
+                "E0110",
+                format!("station `{}` has no action `{}`", station_model.name, action.name),
+                action.span,
+                "no such action",
+            );
             if let Some(near) = did_you_mean(&action.name, names.iter().copied()) {
                 d = d.with_hint(format!("did you mean `{near}`?"));
             } else if names.is_empty() {
@@ -835,7 +937,11 @@ impl<'a> Checker<'a> {
                 self.diagnostics.push(
                     Diagnostic::error(
                         "E0404",
-                        format!("`{station_name}.{}` needs the instrument {needs}, but it {may} {}", action.name, instrument_state_names(current & !allowed)),
+                        format!(
+                            "`{station_name}.{}` needs the instrument {needs}, but it {may} {}",
+                            action.name,
+                            instrument_state_names(current & !allowed)
+                        ),
                         target.span,
                         "out of order",
                     )
@@ -858,7 +964,8 @@ impl<'a> Checker<'a> {
             Ty::Pose(Some(frame)) | Ty::Point(Some(frame)) => frame.clone(),
             Ty::Pose(None) | Ty::Point(None) => {
                 self.diagnostics.push(
-                    Diagnostic::error("E0304", format!("`{verb}` needs a pose with a frame"), span, "no frame").with_hint("add the frame, e.g. `in world`"),
+                    Diagnostic::error("E0304", format!("`{verb}` needs a pose with a frame"), span, "no frame")
+                        .with_hint("add the frame, e.g. `in world`"),
                 );
                 return;
             }
@@ -880,14 +987,24 @@ impl<'a> Checker<'a> {
                 if bits & UNLOCALIZED != 0 {
                     let may = if bits & !UNLOCALIZED != 0 { "may not be" } else { "is not" };
                     self.diagnostics.push(
-                        Diagnostic::error("E0302", format!("`{frame}` {may} known here: `{station}` is localized later or not on every path"), span, "used before `localize`")
-                            .with_hint(format!("`localize {station} using ...` first")),
+                        Diagnostic::error(
+                            "E0302",
+                            format!("`{frame}` {may} known here: `{station}` is localized later or not on every path"),
+                            span,
+                            "used before `localize`",
+                        )
+                        .with_hint(format!("`localize {station} using ...` first")),
                     );
                 } else if bits & STALE != 0 {
                     let may = if bits & FRESH != 0 { "may be" } else { "is" };
                     self.diagnostics.push(
-                        Diagnostic::error("E0303", format!("`{frame}` {may} stale: the base moved after `{station}` was localized"), span, "stale frame")
-                            .with_hint(format!("localize `{station}` again after the base arrives")),
+                        Diagnostic::error(
+                            "E0303",
+                            format!("`{frame}` {may} stale: the base moved after `{station}` was localized"),
+                            span,
+                            "stale frame",
+                        )
+                        .with_hint(format!("localize `{station}` again after the base arrives")),
                     );
                 }
             }
@@ -912,15 +1029,18 @@ impl<'a> Checker<'a> {
                         .with_hint("the station's real pose comes from localization; check its `at` and `handover`"),
                 );
             } else {
-                self.diagnostics.push(
-                    Diagnostic::error("E0501", message, span, "out of reach").with_hint("move the target, or mount the arm closer"),
-                );
+                self.diagnostics
+                    .push(Diagnostic::error("E0501", message, span, "out of reach").with_hint("move the target, or mount the arm closer"));
             }
         } else if check.near_edge() {
             self.diagnostics.push(
                 Diagnostic::warning(
                     "W0502",
-                    format!("the target is {} mm from `{arm_name}`'s base, within 5% of the {} mm reach", fmt(check.distance), fmt(check.reach)),
+                    format!(
+                        "the target is {} mm from `{arm_name}`'s base, within 5% of the {} mm reach",
+                        fmt(check.distance),
+                        fmt(check.reach)
+                    ),
                     span,
                     "at the edge of reach",
                 )
@@ -940,7 +1060,9 @@ impl<'a> Checker<'a> {
             (Ty::Entity(Kind::Storage), Some(Value::Entity(_, name))) => {
                 let pose = self.lab.storage(name).map(|s| s.at.clone());
                 match pose {
-                    Some(p) => (Typed::constant(Ty::Pose(Some(p.frame.clone())), Value::Pose(crate::types::PoseValue::from_model(&p))), None),
+                    Some(p) => {
+                        (Typed::constant(Ty::Pose(Some(p.frame.clone())), Value::Pose(crate::types::PoseValue::from_model(&p))), None)
+                    }
                     None => (Typed::unknown(), None),
                 }
             }
@@ -948,7 +1070,9 @@ impl<'a> Checker<'a> {
                 let station = self.lab.stations.iter().position(|s| s.name == *name);
                 let handover = station.and_then(|i| self.lab.stations[i].handover.clone());
                 match handover {
-                    Some(p) => (Typed::constant(Ty::Pose(Some(p.frame.clone())), Value::Pose(crate::types::PoseValue::from_model(&p))), station),
+                    Some(p) => {
+                        (Typed::constant(Ty::Pose(Some(p.frame.clone())), Value::Pose(crate::types::PoseValue::from_model(&p))), station)
+                    }
                     None => {
                         self.diagnostics.push(
                             Diagnostic::error("E0110", format!("station `{name}` has no handover pose"), expr.span, "no handover")
@@ -990,7 +1114,12 @@ impl<'a> Checker<'a> {
                         Some(model.name.clone())
                     }
                     Some(model) => {
-                        self.error("E0201", format!("`{}` is a {}, not a labware", model.name, model.kind.keyword()), labware.span, "not labware");
+                        self.error(
+                            "E0201",
+                            format!("`{}` is a {}, not a labware", model.name, model.kind.keyword()),
+                            labware.span,
+                            "not labware",
+                        );
                         None
                     }
                     None => {
@@ -1007,7 +1136,12 @@ impl<'a> Checker<'a> {
                 };
                 if let (Some(kind), Some(holds)) = (&kind, &source_labware) {
                     if kind != holds {
-                        self.error("E0201", format!("this storage holds `{holds}`, not `{kind}`"), labware.span, format!("expected `{holds}`"));
+                        self.error(
+                            "E0201",
+                            format!("this storage holds `{holds}`, not `{kind}`"),
+                            labware.span,
+                            format!("expected `{holds}`"),
+                        );
                     }
                 }
                 self.bind(&item.name, Typed::dynamic(Ty::Item), true);
@@ -1017,12 +1151,22 @@ impl<'a> Checker<'a> {
                     self.references.push(Reference { use_span: item.name.span, def_span: def });
                 }
                 Some((other, _)) => {
-                    self.error("E0201", format!("`{}` is a {other}, not something a gripper can hold", item.name.name), item.name.span, "not an item");
+                    self.error(
+                        "E0201",
+                        format!("`{}` is a {other}, not something a gripper can hold", item.name.name),
+                        item.name.span,
+                        "not an item",
+                    );
                     return None;
                 }
                 None => {
                     if let Some(entity) = self.symbols.entity(&item.name.name) {
-                        self.error("E0201", format!("`{}` is a {}, not something a gripper can hold", item.name.name, entity.kind.keyword()), item.name.span, "not an item");
+                        self.error(
+                            "E0201",
+                            format!("`{}` is a {}, not something a gripper can hold", item.name.name, entity.kind.keyword()),
+                            item.name.span,
+                            "not an item",
+                        );
                         return None;
                     }
                     self.bind(&item.name, Typed::dynamic(Ty::Item), true);
@@ -1077,7 +1221,11 @@ impl<'a> Checker<'a> {
     fn instrument_handover(&mut self, station: usize, placing: bool, span: Span, state: &mut State) {
         let model = &self.lab.stations[station];
         let (allowed, next, needs) = if placing {
-            (if model.has_role(ActionRole::Receive) { RECEIVING } else { IDLE }, LOADED, if model.has_role(ActionRole::Receive) { "open to receive (after `receive`)" } else { "idle" })
+            (
+                if model.has_role(ActionRole::Receive) { RECEIVING } else { IDLE },
+                LOADED,
+                if model.has_role(ActionRole::Receive) { "open to receive (after `receive`)" } else { "idle" },
+            )
         } else if model.has_role(ActionRole::Give) {
             (GIVING, IDLE, "presenting the plate (after `give`)")
         } else if model.has_role(ActionRole::Run) {
@@ -1091,7 +1239,12 @@ impl<'a> Checker<'a> {
             self.diagnostics.push(
                 Diagnostic::error(
                     "E0404",
-                    format!("to {} a plate at `{}` it must be {needs}, but it {may} {}", if placing { "place" } else { "pick" }, model.name, instrument_state_names(current & !allowed)),
+                    format!(
+                        "to {} a plate at `{}` it must be {needs}, but it {may} {}",
+                        if placing { "place" } else { "pick" },
+                        model.name,
+                        instrument_state_names(current & !allowed)
+                    ),
                     span,
                     "out of order",
                 )
@@ -1104,11 +1257,16 @@ impl<'a> Checker<'a> {
     fn place(&mut self, item: &Ident, at: &Expr, arm: &Ident, span: Span, mut state: State) -> State {
         let arm_index = self.arm(arm);
         match self.lookup_binding(&item.name).map(|b| (b.typed.ty.clone(), b.def)) {
-            Some((Ty::Item | Ty::Detection(_) | Ty::Unknown, def)) => self.references.push(Reference { use_span: item.span, def_span: def }),
-            Some((other, _)) => self.error("E0201", format!("`{}` is a {other}, not something a gripper holds", item.name), item.span, "not an item"),
+            Some((Ty::Item | Ty::Detection(_) | Ty::Unknown, def)) => {
+                self.references.push(Reference { use_span: item.span, def_span: def })
+            }
+            Some((other, _)) => {
+                self.error("E0201", format!("`{}` is a {other}, not something a gripper holds", item.name), item.span, "not an item")
+            }
             None => {
                 let mut d = Diagnostic::error("E0101", format!("unknown item `{}`", item.name), item.span, "never picked");
-                let candidates: Vec<String> = self.scopes.iter().flat_map(|s| s.iter().filter(|(_, b)| b.item).map(|(n, _)| n.clone())).collect();
+                let candidates: Vec<String> =
+                    self.scopes.iter().flat_map(|s| s.iter().filter(|(_, b)| b.item).map(|(n, _)| n.clone())).collect();
                 if let Some(near) = did_you_mean(&item.name, candidates.iter().map(String::as_str)) {
                     d = d.with_hint(format!("did you mean `{near}`?"));
                 } else {
@@ -1128,8 +1286,13 @@ impl<'a> Checker<'a> {
         if holds.contains(&Hold::Empty) {
             let may = if holds.len() > 1 { "may be empty" } else { "is empty" };
             self.diagnostics.push(
-                Diagnostic::error("E0401", format!("`{}`'s gripper {may} here, so there is nothing to place", arm.name), span, "nothing to place")
-                    .with_hint(format!("`pick {} from ... with {}` first", item.name, arm.name)),
+                Diagnostic::error(
+                    "E0401",
+                    format!("`{}`'s gripper {may} here, so there is nothing to place", arm.name),
+                    span,
+                    "nothing to place",
+                )
+                .with_hint(format!("`pick {} from ... with {}` first", item.name, arm.name)),
             );
         } else if holds.iter().any(|h| *h != this && *h != Hold::Something) {
             let what: Vec<String> = holds.iter().filter(|h| **h != this).map(hold_words).collect();
@@ -1179,7 +1342,12 @@ impl<'a> Checker<'a> {
             let this = Hold::Item(item.name.clone());
             if holds.iter().any(|h| *h != this && *h != Hold::Something) {
                 let what: Vec<String> = holds.iter().filter(|h| **h != this).map(hold_words).collect();
-                self.error("E0403", format!("`{}` holds {}, not `{}`", arm.name, what.join(" or "), item.name), item.span, "not the item held");
+                self.error(
+                    "E0403",
+                    format!("`{}` holds {}, not `{}`", arm.name, what.join(" or "), item.name),
+                    item.span,
+                    "not the item held",
+                );
             }
         }
         state.grippers[arm_index] = BTreeSet::from([Hold::Empty]);
@@ -1188,7 +1356,8 @@ impl<'a> Checker<'a> {
 
     fn scan(&mut self, scan: &ast::Scan, state: State) -> (Typed, State) {
         if scan.kind.name != "qr" {
-            let mut d = Diagnostic::error("E0101", format!("unknown scan `{}`", scan.kind.name), scan.kind.span, "not a scan kind").with_hint("write `scan qr on ZONE with CAMERA`");
+            let mut d = Diagnostic::error("E0101", format!("unknown scan `{}`", scan.kind.name), scan.kind.span, "not a scan kind")
+                .with_hint("write `scan qr on ZONE with CAMERA`");
             if let Some(near) = did_you_mean(&scan.kind.name, ["qr"]) {
                 d = d.with_hint(format!("did you mean `{near}`?"));
             }
@@ -1217,15 +1386,23 @@ impl<'a> Checker<'a> {
         if let Some(camera) = &camera {
             if *camera != zone.camera {
                 self.diagnostics.push(
-                    Diagnostic::error("E0309", format!("zone `{}` is watched by camera `{}`, not `{camera}`", zone.name, zone.camera), scan.camera.span, "another camera")
-                        .with_hint(format!("scan with `{}`, or change the zone's `camera`", zone.camera)),
+                    Diagnostic::error(
+                        "E0309",
+                        format!("zone `{}` is watched by camera `{}`, not `{camera}`", zone.name, zone.camera),
+                        scan.camera.span,
+                        "another camera",
+                    )
+                    .with_hint(format!("scan with `{}`, or change the zone's `camera`", zone.camera)),
                 );
             }
             // The camera's arm goes to the observation pose.
             let on = self.lab.camera(camera).and_then(|c| c.on.clone());
             if let Some(Frame::ArmTool(arm)) = on {
                 if let Some(arm_index) = self.lab.arms.iter().position(|a| a.name == arm) {
-                    let observe = Typed::constant(Ty::Pose(Some(zone.observe.frame.clone())), Value::Pose(crate::types::PoseValue::from_model(&zone.observe)));
+                    let observe = Typed::constant(
+                        Ty::Pose(Some(zone.observe.frame.clone())),
+                        Value::Pose(crate::types::PoseValue::from_model(&zone.observe)),
+                    );
                     self.arm_target(arm_index, &observe, scan.zone.span, &state, "observe");
                 }
             }
@@ -1241,8 +1418,13 @@ impl<'a> Checker<'a> {
             Ty::Unknown => None,
             other => {
                 self.diagnostics.push(
-                    Diagnostic::error("E0201", format!("`measure` reads a live pose such as a scanner's, not a {other}"), measure.source.span, "not measurable")
-                        .with_hint("write e.g. `measure pls.pose over 30 frames reject iqr(1.5)`"),
+                    Diagnostic::error(
+                        "E0201",
+                        format!("`measure` reads a live pose such as a scanner's, not a {other}"),
+                        measure.source.span,
+                        "not measurable",
+                    )
+                    .with_hint("write e.g. `measure pls.pose over 30 frames reject iqr(1.5)`"),
                 );
                 None
             }
@@ -1304,7 +1486,9 @@ fn stmt_scans(stmt: &Stmt, zone: &str) -> bool {
         StmtKind::Let { value, .. } => in_rhs(value),
         StmtKind::For { iter, body, .. } => in_rhs(iter) || body_scans(body, zone),
         StmtKind::Repeat { body, .. } | StmtKind::RepeatUntil { body, .. } => body_scans(body, zone),
-        StmtKind::If { branches, else_body } => branches.iter().any(|(_, b)| body_scans(b, zone)) || else_body.as_ref().is_some_and(|b| body_scans(b, zone)),
+        StmtKind::If { branches, else_body } => {
+            branches.iter().any(|(_, b)| body_scans(b, zone)) || else_body.as_ref().is_some_and(|b| body_scans(b, zone))
+        }
         _ => false,
     };
     own || stmt.recover.as_ref().is_some_and(|b| body_scans(b, zone))

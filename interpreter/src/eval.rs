@@ -219,8 +219,13 @@ impl Eval<'_> {
                     .with_label(value_span, format!("in `{old}`")),
             ),
             other => self.push(
-                Diagnostic::error("E0201", format!("only poses and points have a frame; this is a {other}"), value_span, format!("a {other}"))
-                    .with_label(frame_span, "frame given here"),
+                Diagnostic::error(
+                    "E0201",
+                    format!("only poses and points have a frame; this is a {other}"),
+                    value_span,
+                    format!("a {other}"),
+                )
+                .with_label(frame_span, "frame given here"),
             ),
         }
     }
@@ -235,7 +240,9 @@ impl Eval<'_> {
             (Ty::Entity(Kind::Station), "handover") => match &entity_name {
                 Some(s) => match self.lab.station(s) {
                     Some(station) => match &station.handover {
-                        Some(pose) => Some(Typed::constant(Ty::Pose(Some(Frame::Inst(s.clone()))), Value::Pose(PoseValue::from_model(pose)))),
+                        Some(pose) => {
+                            Some(Typed::constant(Ty::Pose(Some(Frame::Inst(s.clone()))), Value::Pose(PoseValue::from_model(pose))))
+                        }
                         None => {
                             return self.push(
                                 Diagnostic::error("E0110", format!("station `{s}` has no handover pose"), name_span, "not declared")
@@ -252,7 +259,9 @@ impl Eval<'_> {
             (Ty::Entity(Kind::Station), "at") => match entity_name.as_deref().and_then(|s| self.lab.station(s)) {
                 Some(st) => match &st.at {
                     Some(p) => Some(Typed::constant(Ty::Pose(Some(p.frame.clone())), Value::Pose(PoseValue::from_model(p)))),
-                    None => return self.error("E0110", format!("station `{}` has no nominal pose `at`", st.name), name_span, "not declared"),
+                    None => {
+                        return self.error("E0110", format!("station `{}` has no nominal pose `at`", st.name), name_span, "not declared")
+                    }
                 },
                 None => Some(Typed::unknown()),
             },
@@ -260,8 +269,13 @@ impl Eval<'_> {
                 if let Some(station) = entity_name.as_deref().and_then(|s| self.lab.station(s)) {
                     if station.action(action).is_some() {
                         return self.push(
-                            Diagnostic::error("E0201", format!("`{}.{action}` is an action, not a value", station.name), name_span, "an action")
-                                .with_hint("write the action as a statement of its own"),
+                            Diagnostic::error(
+                                "E0201",
+                                format!("`{}.{action}` is an action, not a value", station.name),
+                                name_span,
+                                "an action",
+                            )
+                            .with_hint("write the action as a statement of its own"),
                         );
                     }
                 }
@@ -285,7 +299,9 @@ impl Eval<'_> {
             },
             (Ty::Entity(Kind::Zone), "empty") => Some(Typed::dynamic(Ty::Bool)),
             (Ty::Entity(Kind::Zone), "observe") => match entity_name.as_deref().and_then(|z| self.lab.zone(z)) {
-                Some(zone) => Some(Typed::constant(Ty::Pose(Some(zone.observe.frame.clone())), Value::Pose(PoseValue::from_model(&zone.observe)))),
+                Some(zone) => {
+                    Some(Typed::constant(Ty::Pose(Some(zone.observe.frame.clone())), Value::Pose(PoseValue::from_model(&zone.observe))))
+                }
                 None => Some(Typed::unknown()),
             },
             (Ty::Entity(Kind::Scanner), "pose") => Some(Typed::dynamic(Ty::LivePose(Frame::World))),
@@ -328,7 +344,12 @@ impl Eval<'_> {
             Ty::Unknown => Typed::unknown(),
             Ty::Entity(Kind::Bins) => {
                 if !index.ty.fits(&Ty::Text) {
-                    return self.error("E0201", format!("bins are indexed by a text label, not a {}", index.ty), index_span, "expected text");
+                    return self.error(
+                        "E0201",
+                        format!("bins are indexed by a text label, not a {}", index.ty),
+                        index_span,
+                        "expected text",
+                    );
                 }
                 let Some(Value::Entity(_, bins_name)) = &base.value else { return Typed::unknown() };
                 let Some(bins) = self.lab.bins(bins_name) else { return Typed::unknown() };
@@ -337,7 +358,12 @@ impl Eval<'_> {
                     Some(Value::Text(label)) => match bins.entries.iter().find(|(l, _)| l == label) {
                         Some((_, pose)) => Typed::constant(Ty::Pose(Some(pose.frame.clone())), Value::Pose(PoseValue::from_model(pose))),
                         None => {
-                            let mut d = Diagnostic::error("E0110", format!("bins `{bins_name}` have no bin \"{label}\""), index_span, "no such bin");
+                            let mut d = Diagnostic::error(
+                                "E0110",
+                                format!("bins `{bins_name}` have no bin \"{label}\""),
+                                index_span,
+                                "no such bin",
+                            );
                             if let Some(near) = did_you_mean(label, bins.entries.iter().map(|(l, _)| l.as_str())) {
                                 d = d.with_hint(format!("did you mean \"{near}\"?"));
                             }
@@ -349,12 +375,22 @@ impl Eval<'_> {
             }
             Ty::List(item) => {
                 if !index.ty.fits(&Ty::Count) {
-                    return self.error("E0201", format!("a list is indexed by a count, not a {}", index.ty), index_span, "expected a count");
+                    return self.error(
+                        "E0201",
+                        format!("a list is indexed by a count, not a {}", index.ty),
+                        index_span,
+                        "expected a count",
+                    );
                 }
                 match (&base.value, &index.value) {
                     (Some(Value::List(items)), Some(Value::Num(n))) => match n.as_count().and_then(|i| items.get(i as usize)) {
                         Some(v) => Typed::constant((**item).clone(), v.clone()),
-                        None => self.error("E0205", format!("index {n} is past the end of a list of {}", items.len()), index_span, "out of range"),
+                        None => self.error(
+                            "E0205",
+                            format!("index {n} is past the end of a list of {}", items.len()),
+                            index_span,
+                            "out of range",
+                        ),
                     },
                     _ => Typed::dynamic((**item).clone()),
                 }
@@ -374,8 +410,13 @@ impl Eval<'_> {
                 Some(t) if t.fits(&typed.ty) => item_ty = Some(typed.ty.clone()),
                 Some(t) => {
                     self.diagnostics.push(
-                        Diagnostic::error("E0201", format!("a list holds one type; this is a {} among {t}s", typed.ty), item.span, format!("a {}", typed.ty))
-                            .with_label(span, "in this list"),
+                        Diagnostic::error(
+                            "E0201",
+                            format!("a list holds one type; this is a {} among {t}s", typed.ty),
+                            item.span,
+                            format!("a {}", typed.ty),
+                        )
+                        .with_label(span, "in this list"),
                     );
                     values = None;
                     continue;
@@ -414,8 +455,13 @@ impl Eval<'_> {
                 }
                 (other, _) => {
                     return self.push(
-                        Diagnostic::error("E0201", format!("the unit after `(...)` applies to plain numbers; this is a {other}"), e.span, format!("a {other}"))
-                            .with_label(unit_span, "unit for every component"),
+                        Diagnostic::error(
+                            "E0201",
+                            format!("the unit after `(...)` applies to plain numbers; this is a {other}"),
+                            e.span,
+                            format!("a {other}"),
+                        )
+                        .with_label(unit_span, "unit for every component"),
                     )
                 }
             }
@@ -469,10 +515,17 @@ impl Eval<'_> {
             BinaryOp::And | BinaryOp::Or => {
                 if l.ty != Ty::Bool || r.ty != Ty::Bool {
                     let (bad, bad_span) = if l.ty != Ty::Bool { (&l.ty, lspan) } else { (&r.ty, rspan) };
-                    return self.error("E0201", format!("`{}` needs bools on both sides; this is a {bad}", op.symbol()), bad_span, "not a bool");
+                    return self.error(
+                        "E0201",
+                        format!("`{}` needs bools on both sides; this is a {bad}", op.symbol()),
+                        bad_span,
+                        "not a bool",
+                    );
                 }
                 let value = match (&l.value, &r.value) {
-                    (Some(Value::Bool(a)), Some(Value::Bool(b))) => Some(Value::Bool(if op == BinaryOp::And { *a && *b } else { *a || *b })),
+                    (Some(Value::Bool(a)), Some(Value::Bool(b))) => {
+                        Some(Value::Bool(if op == BinaryOp::And { *a && *b } else { *a || *b }))
+                    }
                     _ => None,
                 };
                 Typed { ty: Ty::Bool, value }
@@ -494,19 +547,34 @@ impl Eval<'_> {
         if !same {
             if let (Ty::Quantity(a), Ty::Quantity(b)) = (&l.ty, &r.ty) {
                 return self.push(
-                    Diagnostic::error("E0203", format!("cannot compare a {} with a {}", a.name(), b.name()), span, "incompatible dimensions")
-                        .with_label(lspan, a.name())
-                        .with_label(rspan, b.name()),
+                    Diagnostic::error(
+                        "E0203",
+                        format!("cannot compare a {} with a {}", a.name(), b.name()),
+                        span,
+                        "incompatible dimensions",
+                    )
+                    .with_label(lspan, a.name())
+                    .with_label(rspan, b.name()),
                 );
             }
             return self.push(
-                Diagnostic::error("E0201", format!("cannot compare a {} with a {} using `{}`", l.ty, r.ty, op.symbol()), span, "mismatched types")
-                    .with_label(lspan, l.ty.to_string())
-                    .with_label(rspan, r.ty.to_string()),
+                Diagnostic::error(
+                    "E0201",
+                    format!("cannot compare a {} with a {} using `{}`", l.ty, r.ty, op.symbol()),
+                    span,
+                    "mismatched types",
+                )
+                .with_label(lspan, l.ty.to_string())
+                .with_label(rspan, r.ty.to_string()),
             );
         }
         if !matches!(op, BinaryOp::Eq | BinaryOp::Ne) && !ordering_ok(&l.ty) {
-            return self.error("E0201", format!("a {} has no order; `{}` compares numbers and quantities", l.ty, op.symbol()), span, "not ordered");
+            return self.error(
+                "E0201",
+                format!("a {} has no order; `{}` compares numbers and quantities", l.ty, op.symbol()),
+                span,
+                "not ordered",
+            );
         }
         let value = match (numeric(&l.value), numeric(&r.value)) {
             (Some(a), Some(b)) => {
@@ -538,24 +606,33 @@ impl Eval<'_> {
             },
             (Ty::Quantity(a), Ty::Quantity(b)) if a == b => {
                 let value = match (&l.value, &r.value) {
-                    (Some(Value::Quantity(x)), Some(Value::Quantity(y))) => Some(Value::Quantity(Quantity {
-                        value: if sub { x.value.minus(y.value) } else { x.value.plus(y.value) },
-                        dim: *a,
-                    })),
+                    (Some(Value::Quantity(x)), Some(Value::Quantity(y))) => {
+                        Some(Value::Quantity(Quantity { value: if sub { x.value.minus(y.value) } else { x.value.plus(y.value) }, dim: *a }))
+                    }
                     _ => None,
                 };
                 Typed { ty: Ty::Quantity(*a), value }
             }
             (Ty::Quantity(a), Ty::Quantity(b)) => self.push(
-                Diagnostic::error("E0203", format!("cannot {} a {} and a {}", if sub { "subtract" } else { "add" }, a.name(), b.name()), span, "incompatible dimensions")
-                    .with_label(lspan, a.name())
-                    .with_label(rspan, b.name()),
+                Diagnostic::error(
+                    "E0203",
+                    format!("cannot {} a {} and a {}", if sub { "subtract" } else { "add" }, a.name(), b.name()),
+                    span,
+                    "incompatible dimensions",
+                )
+                .with_label(lspan, a.name())
+                .with_label(rspan, b.name()),
             ),
             (Ty::Quantity(d), Ty::Count | Ty::Number) | (Ty::Count | Ty::Number, Ty::Quantity(d)) => {
                 let number_span = if matches!(l.ty, Ty::Quantity(_)) { rspan } else { lspan };
                 self.push(
-                    Diagnostic::error("E0208", format!("cannot {} a plain number and a {}", if sub { "subtract" } else { "add" }, d.name()), number_span, "this number has no unit")
-                        .with_hint(format!("give the number a unit, e.g. `{}`", example_unit(*d))),
+                    Diagnostic::error(
+                        "E0208",
+                        format!("cannot {} a plain number and a {}", if sub { "subtract" } else { "add" }, d.name()),
+                        number_span,
+                        "this number has no unit",
+                    )
+                    .with_hint(format!("give the number a unit, e.g. `{}`", example_unit(*d))),
                 )
             }
             (Ty::Pose(frame), Ty::Offset) => Typed {
@@ -601,9 +678,14 @@ impl Eval<'_> {
                     .with_hint("move a pose with an offset: `target + offset(z: 20 mm)`"),
             ),
             (a, b) => self.push(
-                Diagnostic::error("E0201", format!("cannot {} a {a} and a {b}", if sub { "subtract" } else { "add" }), span, "mismatched types")
-                    .with_label(lspan, a.to_string())
-                    .with_label(rspan, b.to_string()),
+                Diagnostic::error(
+                    "E0201",
+                    format!("cannot {} a {a} and a {b}", if sub { "subtract" } else { "add" }),
+                    span,
+                    "mismatched types",
+                )
+                .with_label(lspan, a.to_string())
+                .with_label(rspan, b.to_string()),
             ),
         }
     }
@@ -619,7 +701,12 @@ impl Eval<'_> {
         };
         let (Some((ld, lv)), Some((rd, rv))) = (as_quantity(&l), as_quantity(&r)) else {
             let (bad, bad_span) = if as_quantity(&l).is_none() { (&l.ty, lspan) } else { (&r.ty, rspan) };
-            return self.error("E0201", format!("`{}` works on numbers and quantities, not on a {bad}", op.symbol()), bad_span, "not a number");
+            return self.error(
+                "E0201",
+                format!("`{}` works on numbers and quantities, not on a {bad}", op.symbol()),
+                bad_span,
+                "not a number",
+            );
         };
         let dim = if div { ld.per(rd) } else { ld.times(rd) };
         let value = match (lv, rv) {
@@ -675,8 +762,13 @@ impl Eval<'_> {
                         continue;
                     };
                     let Some(slot) = specs.iter().position(|(n, _)| *n == name.name) else {
-                        let mut d = Diagnostic::error("E0109", format!("`{function}` has no argument `{}`", name.name), name.span, "unknown argument")
-                            .with_hint("its arguments are x, y, z (lengths) and roll, pitch, yaw (angles)");
+                        let mut d = Diagnostic::error(
+                            "E0109",
+                            format!("`{function}` has no argument `{}`", name.name),
+                            name.span,
+                            "unknown argument",
+                        )
+                        .with_hint("its arguments are x, y, z (lengths) and roll, pitch, yaw (angles)");
                         if let Some(near) = did_you_mean(&name.name, specs.iter().map(|(n, _)| *n)) {
                             d = d.with_hint(format!("did you mean `{near}`?"));
                         }
@@ -685,7 +777,12 @@ impl Eval<'_> {
                         continue;
                     };
                     if seen[slot] {
-                        self.diagnostics.push(Diagnostic::error("E0109", format!("`{}` is given twice", name.name), name.span, "given again"));
+                        self.diagnostics.push(Diagnostic::error(
+                            "E0109",
+                            format!("`{}` is given twice", name.name),
+                            name.span,
+                            "given again",
+                        ));
                         continue;
                     }
                     seen[slot] = true;
@@ -697,7 +794,8 @@ impl Eval<'_> {
                     }
                 }
                 if function == "pose" {
-                    let value = known.then(|| Value::Pose(PoseValue { xyz: [out[0], out[1], out[2]], rpy: [out[3], out[4], out[5]], frame: None }));
+                    let value =
+                        known.then(|| Value::Pose(PoseValue { xyz: [out[0], out[1], out[2]], rpy: [out[3], out[4], out[5]], frame: None }));
                     Typed { ty: Ty::Pose(None), value }
                 } else {
                     Typed { ty: Ty::Offset, value: known.then_some(Value::Offset(out)) }
@@ -712,9 +810,16 @@ impl Eval<'_> {
                 match (&typed.ty, numeric(&typed.value)) {
                     (Ty::Unknown, _) => Typed::unknown(),
                     (Ty::Count | Ty::Number, Some(k)) if k.to_f64() > 0.0 => Typed::constant(Ty::Filter, Value::Filter(k.to_f64())),
-                    (Ty::Count | Ty::Number, Some(_)) => self.error("E0205", "the IQR factor must be positive", args[0].value.span, "not positive"),
+                    (Ty::Count | Ty::Number, Some(_)) => {
+                        self.error("E0205", "the IQR factor must be positive", args[0].value.span, "not positive")
+                    }
                     (Ty::Count | Ty::Number, None) => Typed::dynamic(Ty::Filter),
-                    (other, _) => self.error("E0201", format!("the IQR factor is a plain number, not a {other}"), args[0].value.span, "expected a number"),
+                    (other, _) => self.error(
+                        "E0201",
+                        format!("the IQR factor is a plain number, not a {other}"),
+                        args[0].value.span,
+                        "expected a number",
+                    ),
                 }
             }
             other => {
@@ -770,7 +875,12 @@ impl Eval<'_> {
                     ok = false;
                 }
                 None => {
-                    self.diagnostics.push(Diagnostic::error("E0109", format!("`{family}` takes named arguments: id, size, dict"), arg.value.span, "name this argument"));
+                    self.diagnostics.push(Diagnostic::error(
+                        "E0109",
+                        format!("`{family}` takes named arguments: id, size, dict"),
+                        arg.value.span,
+                        "name this argument",
+                    ));
                     ok = false;
                 }
             }
@@ -779,11 +889,8 @@ impl Eval<'_> {
             return Typed::unknown();
         }
         let (Some(id), Some(size), Some(dict)) = (id, size, dict) else {
-            let missing: Vec<&str> = [("id", id.is_none()), ("size", size.is_none()), ("dict", false)]
-                .iter()
-                .filter(|(_, m)| *m)
-                .map(|(n, _)| *n)
-                .collect();
+            let missing: Vec<&str> =
+                [("id", id.is_none()), ("size", size.is_none()), ("dict", false)].iter().filter(|(_, m)| *m).map(|(n, _)| *n).collect();
             let missing = if missing.is_empty() { vec!["dict"] } else { missing };
             return self.error("E0109", format!("`{family}(...)` needs {}", missing.join(" and ")), span, "incomplete marker");
         };
@@ -824,7 +931,12 @@ impl Eval<'_> {
                 None
             }
             (other, _) => {
-                self.diagnostics.push(Diagnostic::error("E0201", format!("{what} is a {}, not a {other}", dim.name()), span, format!("a {other}")));
+                self.diagnostics.push(Diagnostic::error(
+                    "E0201",
+                    format!("{what} is a {}, not a {other}", dim.name()),
+                    span,
+                    format!("a {other}"),
+                ));
                 None
             }
         }
@@ -858,7 +970,11 @@ pub fn example_unit(dim: Dim) -> String {
 pub fn apply_offset(pose: &PoseValue, offset: &[f64; 6], subtract: bool) -> PoseValue {
     let s = if subtract { -1.0 } else { 1.0 };
     let base = nalgebra::UnitQuaternion::from_euler_angles(pose.rpy[0].to_radians(), pose.rpy[1].to_radians(), pose.rpy[2].to_radians());
-    let delta = nalgebra::UnitQuaternion::from_euler_angles((s * offset[3]).to_radians(), (s * offset[4]).to_radians(), (s * offset[5]).to_radians());
+    let delta = nalgebra::UnitQuaternion::from_euler_angles(
+        (s * offset[3]).to_radians(),
+        (s * offset[4]).to_radians(),
+        (s * offset[5]).to_radians(),
+    );
     let (roll, pitch, yaw) = (base * delta).euler_angles();
     PoseValue {
         xyz: [pose.xyz[0] + s * offset[0], pose.xyz[1] + s * offset[1], pose.xyz[2] + s * offset[2]],

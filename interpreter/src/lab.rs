@@ -12,9 +12,27 @@ use std::collections::HashMap;
 
 /// The predefined ArUco dictionaries (OpenCV's names without `DICT_`, in lower case).
 pub const ARUCO_DICTIONARIES: &[&str] = &[
-    "4x4_50", "4x4_100", "4x4_250", "4x4_1000", "5x5_50", "5x5_100", "5x5_250", "5x5_1000", "6x6_50", "6x6_100",
-    "6x6_250", "6x6_1000", "7x7_50", "7x7_100", "7x7_250", "7x7_1000", "original", "apriltag_16h5", "apriltag_25h9",
-    "apriltag_36h10", "apriltag_36h11",
+    "4x4_50",
+    "4x4_100",
+    "4x4_250",
+    "4x4_1000",
+    "5x5_50",
+    "5x5_100",
+    "5x5_250",
+    "5x5_1000",
+    "6x6_50",
+    "6x6_100",
+    "6x6_250",
+    "6x6_1000",
+    "7x7_50",
+    "7x7_100",
+    "7x7_250",
+    "7x7_1000",
+    "original",
+    "apriltag_16h5",
+    "apriltag_25h9",
+    "apriltag_36h10",
+    "apriltag_36h11",
 ];
 
 /// How names resolve inside the lab block and model declarations.
@@ -143,7 +161,8 @@ impl LabBuilder<'_> {
 
     /// Checks every declaration and resolves the lab.
     pub fn build(&mut self) -> model::Lab {
-        let mut lab = model::Lab { name: self.symbols.lab.as_ref().map(|(_, n, _)| n.name.clone()).unwrap_or_default(), ..model::Lab::default() };
+        let mut lab =
+            model::Lab { name: self.symbols.lab.as_ref().map(|(_, n, _)| n.name.clone()).unwrap_or_default(), ..model::Lab::default() };
         // Model declarations, wherever they are: checked once each.
         let mut model_fields: Vec<Option<Contents>> = Vec::new();
         for item in &self.symbols.models {
@@ -222,7 +241,9 @@ impl LabBuilder<'_> {
                         resolution,
                     });
                 }
-                Kind::Station => lab.stations.push(self.station(&entity.decl, &contents, model.map(|i| &self.symbols.models[i]), model_contents)),
+                Kind::Station => {
+                    lab.stations.push(self.station(&entity.decl, &contents, model.map(|i| &self.symbols.models[i]), model_contents))
+                }
                 Kind::Storage => {
                     let holds = match contents.fields.get("holds") {
                         Some((FieldValue::CountOf(n, kind), _)) => Some((*n, kind.clone())),
@@ -233,7 +254,9 @@ impl LabBuilder<'_> {
                     }
                 }
                 Kind::Zone => {
-                    let (Some(camera), Some(observe), Some(pick_z)) = (contents.reference("camera"), contents.pose("observe"), contents.quantity("pick_z")) else {
+                    let (Some(camera), Some(observe), Some(pick_z)) =
+                        (contents.reference("camera"), contents.pose("observe"), contents.quantity("pick_z"))
+                    else {
                         continue;
                     };
                     let frame = contents.frame("frame").unwrap_or_else(|| observe.frame.clone());
@@ -246,7 +269,15 @@ impl LabBuilder<'_> {
                         }
                         _ => 20.0,
                     };
-                    lab.zones.push(model::Zone { name: entity.name.clone(), camera, observe, frame, pick_z, homography: contents.text("homography"), grid });
+                    lab.zones.push(model::Zone {
+                        name: entity.name.clone(),
+                        camera,
+                        observe,
+                        frame,
+                        pick_z,
+                        homography: contents.text("homography"),
+                        grid,
+                    });
                 }
                 Kind::Bins => {
                     let mut entries: Vec<(String, Pose)> = Vec::new();
@@ -256,7 +287,10 @@ impl LabBuilder<'_> {
                                 if first.frame != pose.frame {
                                     self.error(
                                         "E0201",
-                                        format!("every bin of `{}` must be in one frame: this one is in `{}`, the first in `{}`", entity.name, pose.frame, first.frame),
+                                        format!(
+                                            "every bin of `{}` must be in one frame: this one is in `{}`, the first in `{}`",
+                                            entity.name, pose.frame, first.frame
+                                        ),
                                         *span,
                                         "another frame",
                                     );
@@ -274,9 +308,19 @@ impl LabBuilder<'_> {
                     let family = contents.text("family").unwrap_or_else(|| "aruco".to_string());
                     let dict = contents.text("dict").unwrap_or_default();
                     if family != "aruco" && family != "apriltag" {
-                        self.error("E0205", format!("unknown marker family \"{family}\""), contents.span("family").unwrap_or(entity.decl.name.span), "expected \"aruco\" or \"apriltag\"");
+                        self.error(
+                            "E0205",
+                            format!("unknown marker family \"{family}\""),
+                            contents.span("family").unwrap_or(entity.decl.name.span),
+                            "expected \"aruco\" or \"apriltag\"",
+                        );
                     } else if family == "aruco" && !dict.is_empty() && !ARUCO_DICTIONARIES.contains(&dict.as_str()) {
-                        let mut d = Diagnostic::error("E0205", format!("unknown ArUco dictionary \"{dict}\""), contents.span("dict").unwrap_or(entity.decl.name.span), "no such dictionary");
+                        let mut d = Diagnostic::error(
+                            "E0205",
+                            format!("unknown ArUco dictionary \"{dict}\""),
+                            contents.span("dict").unwrap_or(entity.decl.name.span),
+                            "no such dictionary",
+                        );
                         if let Some(near) = did_you_mean(&dict, ARUCO_DICTIONARIES.iter().copied()) {
                             d = d.with_hint(format!("did you mean \"{near}\"?"));
                         }
@@ -291,7 +335,13 @@ impl LabBuilder<'_> {
                             }
                         }
                     }
-                    lab.markers.push(model::MarkerSet { name: entity.name.clone(), family, dict, size: contents.quantity("size").unwrap_or(0.0), markers });
+                    lab.markers.push(model::MarkerSet {
+                        name: entity.name.clone(),
+                        family,
+                        dict,
+                        size: contents.quantity("size").unwrap_or(0.0),
+                        markers,
+                    });
                 }
                 Kind::Scanner => {
                     let (Some(camera), Some(markers)) = (contents.reference("camera"), contents.reference("markers")) else { continue };
@@ -303,7 +353,9 @@ impl LabBuilder<'_> {
                         button: contents.count("button").map(|b| b.to_string()),
                     });
                 }
-                Kind::Button => lab.buttons.push(model::Button { name: entity.name.clone(), input: contents.count("input").and_then(|n| u32::try_from(n).ok()) }),
+                Kind::Button => lab
+                    .buttons
+                    .push(model::Button { name: entity.name.clone(), input: contents.count("input").and_then(|n| u32::try_from(n).ok()) }),
             }
         }
         self.link_cameras(&mut lab, &camera_claims);
@@ -320,8 +372,13 @@ impl LabBuilder<'_> {
                 None => camera.on = Some(tool),
                 Some(on) if *on == tool => {}
                 Some(on) => self.diagnostics.push(
-                    Diagnostic::error("E0112", format!("arm `{arm}` carries camera `{}`, but the camera says it is on `{on}`", camera.name), *span, "carried here")
-                        .with_hint(format!("declare the camera `on: {arm}.tool`, or remove it from the arm")),
+                    Diagnostic::error(
+                        "E0112",
+                        format!("arm `{arm}` carries camera `{}`, but the camera says it is on `{on}`", camera.name),
+                        *span,
+                        "carried here",
+                    )
+                    .with_hint(format!("declare the camera `on: {arm}.tool`, or remove it from the arm")),
                 ),
             }
         }
@@ -369,12 +426,14 @@ impl LabBuilder<'_> {
                 Ok(Some(index))
             }
             None => {
-                let candidates: Vec<&str> = scope
-                    .iter()
-                    .filter(|(_, &i)| self.symbols.models[i].kind == expected)
-                    .map(|(n, _)| n.as_str())
-                    .collect();
-                let mut d = Diagnostic::error("E0101", format!("unknown {} `{}`", expected.keyword(), model_name.name), model_name.span, "not found");
+                let candidates: Vec<&str> =
+                    scope.iter().filter(|(_, &i)| self.symbols.models[i].kind == expected).map(|(n, _)| n.as_str()).collect();
+                let mut d = Diagnostic::error(
+                    "E0101",
+                    format!("unknown {} `{}`", expected.keyword(), model_name.name),
+                    model_name.span,
+                    "not found",
+                );
                 if let Some(near) = did_you_mean(&model_name.name, candidates.iter().copied()) {
                     d = d.with_hint(format!("did you mean `{near}`?"));
                 } else {
@@ -392,13 +451,28 @@ impl LabBuilder<'_> {
         }
     }
 
-    fn arm(&mut self, decl: &Decl, c: &Contents, model: Option<&crate::symbols::ModelItem>, m: Option<&Contents>, model_failed: bool) -> model::Arm {
+    fn arm(
+        &mut self,
+        decl: &Decl,
+        c: &Contents,
+        model: Option<&crate::symbols::ModelItem>,
+        m: Option<&Contents>,
+        model_failed: bool,
+    ) -> model::Arm {
         let from_model = |name: &str| m.and_then(|m| m.quantity(name));
         let reach = c.quantity("reach").or_else(|| from_model("reach"));
         if reach.is_none() && !model_failed && !c.present.iter().any(|p| p == "reach") {
             self.diagnostics.push(
-                Diagnostic::error("E0104", format!("arm `{}` has no work envelope", decl.name.name), decl.name.span, "no model and no `reach`")
-                    .with_hint(format!("give it a model, e.g. `arm {}: ur5e {{ ... }}` with `use std::arms::ur5e`, or a `reach:`", decl.name.name)),
+                Diagnostic::error(
+                    "E0104",
+                    format!("arm `{}` has no work envelope", decl.name.name),
+                    decl.name.span,
+                    "no model and no `reach`",
+                )
+                .with_hint(format!(
+                    "give it a model, e.g. `arm {}: ur5e {{ ... }}` with `use std::arms::ur5e`, or a `reach:`",
+                    decl.name.name
+                )),
             );
         }
         let tool = match c.fields.get("tool") {
@@ -412,7 +486,12 @@ impl LabBuilder<'_> {
         let reach_value = reach.unwrap_or(0.0);
         let min_reach = c.quantity("min_reach").or_else(|| from_model("min_reach")).unwrap_or(0.0);
         if reach.is_some() && min_reach >= reach_value {
-            self.error("E0205", "the inner radius of the envelope must be smaller than the reach", c.span("min_reach").unwrap_or(decl.name.span), "not smaller");
+            self.error(
+                "E0205",
+                "the inner radius of the envelope must be smaller than the reach",
+                c.span("min_reach").unwrap_or(decl.name.span),
+                "not smaller",
+            );
         }
         let dof = m.and_then(|m| m.count("dof")).and_then(|d| u32::try_from(d).ok());
         model::Arm {
@@ -442,15 +521,25 @@ impl LabBuilder<'_> {
         if let (Some(pose), Some(span)) = (&handover, c.span("handover")) {
             if pose.frame != Frame::Inst(name.clone()) {
                 self.diagnostics.push(
-                    Diagnostic::error("E0301", format!("the handover of `{name}` must be in its instrument frame, not in `{}`", pose.frame), span, "wrong frame")
-                        .with_hint("write the pose `in inst`"),
+                    Diagnostic::error(
+                        "E0301",
+                        format!("the handover of `{name}` must be in its instrument frame, not in `{}`", pose.frame),
+                        span,
+                        "wrong frame",
+                    )
+                    .with_hint("write the pose `in inst`"),
                 );
             }
         }
         let at = c.pose("at");
         if let (Some(pose), Some(span)) = (&at, c.span("at")) {
             if pose.frame != Frame::World {
-                self.error("E0301", format!("the nominal pose `at` of `{name}` must be in `world`, not in `{}`", pose.frame), span, "wrong frame");
+                self.error(
+                    "E0301",
+                    format!("the nominal pose `at` of `{name}` must be in `world`, not in `{}`", pose.frame),
+                    span,
+                    "wrong frame",
+                );
             }
         }
         // Actions: the model's, then the station's own, which replace the model's of the same name.
@@ -476,8 +565,13 @@ impl LabBuilder<'_> {
         for action in &c.actions {
             if let Some(first) = own_names.get(&action.name.name) {
                 self.diagnostics.push(
-                    Diagnostic::error("E0105", format!("action `{}` is declared twice", action.name.name), action.name.span, "declared again")
-                        .with_label(*first, "first declared here"),
+                    Diagnostic::error(
+                        "E0105",
+                        format!("action `{}` is declared twice", action.name.name),
+                        action.name.span,
+                        "declared again",
+                    )
+                    .with_label(*first, "first declared here"),
                 );
                 continue;
             }
@@ -491,7 +585,12 @@ impl LabBuilder<'_> {
             let with_role: Vec<&InstrumentAction> = actions.iter().filter(|a| a.role == Some(role)).collect();
             if with_role.len() > 1 {
                 let names: Vec<String> = with_role.iter().map(|a| format!("`{}`", a.name)).collect();
-                self.error("E0112", format!("station `{name}` has {} actions in the role {role:?}: {}", with_role.len(), names.join(", ")), decl.name.span, "one action per role");
+                self.error(
+                    "E0112",
+                    format!("station `{name}` has {} actions in the role {role:?}: {}", with_role.len(), names.join(", ")),
+                    decl.name.span,
+                    "one action per role",
+                );
             }
         }
         let touch = c.subs.first().and_then(|sub| self.touch(sub, &name));
@@ -521,7 +620,8 @@ impl LabBuilder<'_> {
             (Ty::Quantity(d), Some(Value::Quantity(q))) if *d == Dim::DURATION => q.canonical(),
             (Ty::Count | Ty::Number, _) => {
                 self.diagnostics.push(
-                    Diagnostic::error("E0208", "an action's duration needs a unit", action.duration.span, "no unit").with_hint("write e.g. `takes 20 s`"),
+                    Diagnostic::error("E0208", "an action's duration needs a unit", action.duration.span, "no unit")
+                        .with_hint("write e.g. `takes 20 s`"),
                 );
                 return None;
             }
@@ -552,14 +652,24 @@ impl LabBuilder<'_> {
     }
 
     fn touch(&mut self, sub: &ast::SubBlock, station: &str) -> Option<TouchPoints> {
-        let mut names = LabNames { symbols: self.symbols, module: self.symbols.lab_module(), station: Some(station.to_string()), references: self.references };
+        let mut names = LabNames {
+            symbols: self.symbols,
+            module: self.symbols.lab_module(),
+            station: Some(station.to_string()),
+            references: self.references,
+        };
         let lab = model::Lab::default();
         let frame = match &sub.frame {
             Some(path) => Eval { lab: &lab, names: &mut names, diagnostics: self.diagnostics }.frame(path)?,
             None => Frame::Marker(station.to_string()),
         };
         if frame != Frame::Marker(station.to_string()) && frame != Frame::Inst(station.to_string()) {
-            self.error("E0301", format!("touch points are given in the station's `marker` or `inst` frame, not in `{frame}`"), sub.name.span, "wrong frame");
+            self.error(
+                "E0301",
+                format!("touch points are given in the station's `marker` or `inst` frame, not in `{frame}`"),
+                sub.name.span,
+                "wrong frame",
+            );
             return None;
         }
         let mut faces = Vec::new();
@@ -572,14 +682,21 @@ impl LabBuilder<'_> {
                 self.error("E0103", "a face is named by a word such as `top`", field.key.span, "not a face name");
                 continue;
             };
-            if let Some(FieldValue::Points(points)) = self.field_value(field, FieldTy::Points, self.symbols.lab_module(), Some(station.to_string())) {
+            if let Some(FieldValue::Points(points)) =
+                self.field_value(field, FieldTy::Points, self.symbols.lab_module(), Some(station.to_string()))
+            {
                 faces.push((TouchFace { name: face.clone(), points }, field.key.span));
             }
         }
         if faces.len() != 3 {
             self.diagnostics.push(
-                Diagnostic::error("E0205", format!("touch points go on three faces; `{station}` lists {}", faces.len()), sub.name.span, "expected three faces")
-                    .with_hint("the first face needs three points, the second two, the third one (or more)"),
+                Diagnostic::error(
+                    "E0205",
+                    format!("touch points go on three faces; `{station}` lists {}", faces.len()),
+                    sub.name.span,
+                    "expected three faces",
+                )
+                .with_hint("the first face needs three points, the second two, the third one (or more)"),
             );
             return None;
         }
@@ -589,8 +706,13 @@ impl LabBuilder<'_> {
             if face.points.len() < need {
                 let ordinal = ["first", "second", "third"][3 - need];
                 self.diagnostics.push(
-                    Diagnostic::error("E0205", format!("the {ordinal} face `{}` needs at least {need} point{}", face.name, if need > 1 { "s" } else { "" }), *span, format!("{} given", face.points.len()))
-                        .with_hint("faces are read in order: three points, then two, then one"),
+                    Diagnostic::error(
+                        "E0205",
+                        format!("the {ordinal} face `{}` needs at least {need} point{}", face.name, if need > 1 { "s" } else { "" }),
+                        *span,
+                        format!("{} given", face.points.len()),
+                    )
+                    .with_hint("faces are read in order: three points, then two, then one"),
                 );
                 ok = false;
             }
@@ -601,7 +723,12 @@ impl LabBuilder<'_> {
             let b = nalgebra::Vector3::from(top[1]);
             let c = nalgebra::Vector3::from(top[2]);
             if (b - a).cross(&(c - b)).norm() < 1e-6 {
-                self.error("E0205", format!("the first three points of `{}` lie on one line, so they define no plane", faces[0].0.name), faces[0].1, "collinear points");
+                self.error(
+                    "E0205",
+                    format!("the first three points of `{}` lie on one line, so they define no plane", faces[0].0.name),
+                    faces[0].1,
+                    "collinear points",
+                );
                 ok = false;
             }
         }
@@ -615,8 +742,13 @@ impl LabBuilder<'_> {
         for required in spec.fields.iter().filter(|f| f.required) {
             if !contents.present.iter().any(|p| p == required.name) {
                 self.diagnostics.push(
-                    Diagnostic::error("E0104", format!("{kind_name} `{}` needs `{}`", decl.name.name, required.name), decl.name.span, format!("`{}` missing", required.name))
-                        .with_hint(format!("`{}` is {}: {}", required.name, required.ty.describe(), required.doc)),
+                    Diagnostic::error(
+                        "E0104",
+                        format!("{kind_name} `{}` needs `{}`", decl.name.name, required.name),
+                        decl.name.span,
+                        format!("`{}` missing", required.name),
+                    )
+                    .with_hint(format!("`{}` is {}: {}", required.name, required.ty.describe(), required.doc)),
                 );
             }
         }
@@ -640,14 +772,24 @@ impl LabBuilder<'_> {
                     if spec.actions {
                         contents.actions.push(action);
                     } else {
-                        self.error("E0103", format!("a {kind_name} has no actions"), action.name.span, "actions belong to stations and instruments");
+                        self.error(
+                            "E0103",
+                            format!("a {kind_name} has no actions"),
+                            action.name.span,
+                            "actions belong to stations and instruments",
+                        );
                     }
                 }
                 Entry::Sub(sub) => {
                     if spec.sub_blocks.contains(&sub.name.name.as_str()) {
                         contents.subs.push(sub);
                     } else {
-                        let mut d = Diagnostic::error("E0103", format!("a {kind_name} has no `{}` block", sub.name.name), sub.name.span, "unknown block");
+                        let mut d = Diagnostic::error(
+                            "E0103",
+                            format!("a {kind_name} has no `{}` block", sub.name.name),
+                            sub.name.span,
+                            "unknown block",
+                        );
                         if let Some(near) = did_you_mean(&sub.name.name, spec.sub_blocks.iter().copied()) {
                             d = d.with_hint(format!("did you mean `{near}`?"));
                         }
@@ -658,7 +800,8 @@ impl LabBuilder<'_> {
                     let key_text = field.key.display();
                     if let Some(first) = seen.get(&key_text) {
                         self.diagnostics.push(
-                            Diagnostic::error("E0105", format!("`{key_text}` is given twice"), field.key.span, "given again").with_label(*first, "first given here"),
+                            Diagnostic::error("E0105", format!("`{key_text}` is given twice"), field.key.span, "given again")
+                                .with_label(*first, "first given here"),
                         );
                         continue;
                     }
@@ -672,7 +815,12 @@ impl LabBuilder<'_> {
                                 }
                             }
                             None => {
-                                let mut d = Diagnostic::error("E0103", format!("a {kind_name} has no field `{name}`"), field.key.span, "unknown field");
+                                let mut d = Diagnostic::error(
+                                    "E0103",
+                                    format!("a {kind_name} has no field `{name}`"),
+                                    field.key.span,
+                                    "unknown field",
+                                );
                                 if let Some(near) = did_you_mean(name, fields.iter().map(|f| f.name)) {
                                     d = d.with_hint(format!("did you mean `{near}`?"));
                                 } else if !fields.is_empty() {
@@ -716,7 +864,12 @@ impl LabBuilder<'_> {
         match (ty, first) {
             (FieldTy::Tool | FieldTy::Gripper, ast::Value::Struct { kind, body, span }) => self.struct_value(ty, kind, body, *span, module),
             (_, ast::Value::Struct { kind, span, .. }) => {
-                self.error("E0201", format!("`{}` is {}, not a `{} {{ ... }}` block", field.key.display(), ty.describe(), kind.name), *span, "unexpected block");
+                self.error(
+                    "E0201",
+                    format!("`{}` is {}, not a `{} {{ ... }}` block", field.key.display(), ty.describe(), kind.name),
+                    *span,
+                    "unexpected block",
+                );
                 None
             }
             (FieldTy::CountOf, ast::Value::Expr { expr, of, span }) => {
@@ -750,7 +903,12 @@ impl LabBuilder<'_> {
                 }
             }
             (_, ast::Value::Expr { of: Some(of), .. }) => {
-                self.error("E0201", format!("`{}` is {}; `of` belongs to counts of labware", field.key.display(), ty.describe()), of.span, "unexpected `of`");
+                self.error(
+                    "E0201",
+                    format!("`{}` is {}; `of` belongs to counts of labware", field.key.display(), ty.describe()),
+                    of.span,
+                    "unexpected `of`",
+                );
                 None
             }
             (FieldTy::Points, _) => {
@@ -762,7 +920,12 @@ impl LabBuilder<'_> {
                         (Ty::Unknown, _) => return None,
                         (Ty::Point(_), Some(Value::Point(p, _))) => points.push(*p),
                         (ty, _) => {
-                            self.error("E0201", format!("expected a point such as `(10, 20, 0) mm`, found a {ty}"), expr.span, "not a point");
+                            self.error(
+                                "E0201",
+                                format!("expected a point such as `(10, 20, 0) mm`, found a {ty}"),
+                                expr.span,
+                                "not a point",
+                            );
                             return None;
                         }
                     }
@@ -777,11 +940,14 @@ impl LabBuilder<'_> {
                     let typed = self.eval(expr, module, station.clone());
                     match (&typed.ty, &typed.value) {
                         (Ty::Unknown, _) => return None,
-                        (Ty::Quantity(d), Some(Value::Quantity(q))) if *d == Dim::LENGTH && position.is_none() => position = Some(q.canonical()),
+                        (Ty::Quantity(d), Some(Value::Quantity(q))) if *d == Dim::LENGTH && position.is_none() => {
+                            position = Some(q.canonical())
+                        }
                         (Ty::Quantity(d), Some(Value::Quantity(q))) if *d == Dim::ANGLE && angle.is_none() => angle = Some(q.canonical()),
                         (Ty::Count | Ty::Number, _) => {
                             self.diagnostics.push(
-                                Diagnostic::error("E0208", "a tolerance needs units", expr.span, "no unit").with_hint("write e.g. `tolerance: 1.5 mm, 0.5 deg`"),
+                                Diagnostic::error("E0208", "a tolerance needs units", expr.span, "no unit")
+                                    .with_hint("write e.g. `tolerance: 1.5 mm, 0.5 deg`"),
                             );
                             return None;
                         }
@@ -839,16 +1005,24 @@ impl LabBuilder<'_> {
             return None;
         }
         let mismatch = |this: &mut Self, found: &Ty| {
-            this.diagnostics.push(
-                Diagnostic::error("E0201", format!("`{field}` is {}, not a {found}", ty.describe()), span, format!("a {found}")),
-            );
+            this.diagnostics.push(Diagnostic::error(
+                "E0201",
+                format!("`{field}` is {}, not a {found}", ty.describe()),
+                span,
+                format!("a {found}"),
+            ));
             None
         };
         match ty {
             FieldTy::Quantity(dim) => {
                 let mut eval_names = NoNames;
                 let lab = model::Lab::default();
-                let value = Eval { lab: &lab, names: &mut eval_names, diagnostics: self.diagnostics }.require_quantity(typed, dim, span, &format!("`{field}`"))??;
+                let value = Eval { lab: &lab, names: &mut eval_names, diagnostics: self.diagnostics }.require_quantity(
+                    typed,
+                    dim,
+                    span,
+                    &format!("`{field}`"),
+                )??;
                 if value < 0.0 {
                     self.error("E0205", format!("`{field}` cannot be negative"), span, "negative");
                     return None;
@@ -871,7 +1045,8 @@ impl LabBuilder<'_> {
                 (Ty::Pose(Some(_)), Some(Value::Pose(p))) => p.to_model().map(FieldValue::Pose),
                 (Ty::Pose(None), _) => {
                     self.diagnostics.push(
-                        Diagnostic::error("E0304", format!("the pose of `{field}` has no frame"), span, "no frame").with_hint("add the frame it is in, e.g. `in world`"),
+                        Diagnostic::error("E0304", format!("the pose of `{field}` has no frame"), span, "no frame")
+                            .with_hint("add the frame it is in, e.g. `in world`"),
                     );
                     None
                 }
@@ -879,9 +1054,16 @@ impl LabBuilder<'_> {
             },
             FieldTy::Pair(dim) => match &typed.value {
                 Some(Value::Tuple(items)) if items.len() == 2 => match (&items[0], &items[1]) {
-                    (Value::Quantity(a), Value::Quantity(b)) if a.dim == dim && b.dim == dim => Some(FieldValue::Pair(a.canonical(), b.canonical())),
+                    (Value::Quantity(a), Value::Quantity(b)) if a.dim == dim && b.dim == dim => {
+                        Some(FieldValue::Pair(a.canonical(), b.canonical()))
+                    }
                     (Value::Quantity(a), _) => {
-                        self.error("E0202", format!("`{field}` is two {}s, not {}s", dim.name(), a.dim.name()), span, format!("{}s", a.dim.name()));
+                        self.error(
+                            "E0202",
+                            format!("`{field}` is two {}s, not {}s", dim.name(), a.dim.name()),
+                            span,
+                            format!("{}s", a.dim.name()),
+                        );
                         None
                     }
                     _ => {
@@ -896,13 +1078,15 @@ impl LabBuilder<'_> {
             },
             FieldTy::Resolution => match &typed.value {
                 Some(Value::Tuple(items)) if items.len() == 2 => match (&items[0], &items[1]) {
-                    (Value::Num(w), Value::Num(h)) => match (w.as_count().and_then(|w| u32::try_from(w).ok()), h.as_count().and_then(|h| u32::try_from(h).ok())) {
-                        (Some(w), Some(h)) if w > 0 && h > 0 => Some(FieldValue::Resolution(w, h)),
-                        _ => {
-                            self.error("E0205", "an image size is two positive whole numbers", span, "not a size");
-                            None
+                    (Value::Num(w), Value::Num(h)) => {
+                        match (w.as_count().and_then(|w| u32::try_from(w).ok()), h.as_count().and_then(|h| u32::try_from(h).ok())) {
+                            (Some(w), Some(h)) if w > 0 && h > 0 => Some(FieldValue::Resolution(w, h)),
+                            _ => {
+                                self.error("E0205", "an image size is two positive whole numbers", span, "not a size");
+                                None
+                            }
                         }
-                    },
+                    }
                     _ => mismatch(self, &typed.ty),
                 },
                 _ => mismatch(self, &typed.ty),
@@ -928,14 +1112,21 @@ impl LabBuilder<'_> {
                 Some(Value::Marker(m)) => Some(FieldValue::Marker(m.clone())),
                 _ => mismatch(self, &typed.ty),
             },
-            FieldTy::Frame | FieldTy::Points | FieldTy::Tolerance | FieldTy::Tool | FieldTy::Gripper | FieldTy::CountOf => mismatch(self, &typed.ty),
+            FieldTy::Frame | FieldTy::Points | FieldTy::Tolerance | FieldTy::Tool | FieldTy::Gripper | FieldTy::CountOf => {
+                mismatch(self, &typed.ty)
+            }
         }
     }
 
     fn struct_value(&mut self, ty: FieldTy, kind: &ast::Ident, body: &Block, span: Span, module: usize) -> Option<FieldValue> {
         let allowed: &[&str] = if ty == FieldTy::Tool { &["probe"] } else { &["fingers", "vacuum"] };
         if !allowed.contains(&kind.name.as_str()) {
-            let mut d = Diagnostic::error("E0201", format!("`{}` is not a {}", kind.name, if ty == FieldTy::Tool { "tool" } else { "gripper" }), kind.span, "unknown kind");
+            let mut d = Diagnostic::error(
+                "E0201",
+                format!("`{}` is not a {}", kind.name, if ty == FieldTy::Tool { "tool" } else { "gripper" }),
+                kind.span,
+                "unknown kind",
+            );
             if let Some(near) = did_you_mean(&kind.name, allowed.iter().copied()) {
                 d = d.with_hint(format!("did you mean `{near}`?"));
             } else {
@@ -954,8 +1145,13 @@ impl LabBuilder<'_> {
         for required in fields.iter().filter(|f| f.required) {
             if !contents.present.iter().any(|p| p == required.name) {
                 self.diagnostics.push(
-                    Diagnostic::error("E0104", format!("`{}` needs `{}`", kind.name, required.name), span, format!("`{}` missing", required.name))
-                        .with_hint(format!("`{}` is {}: {}", required.name, required.ty.describe(), required.doc)),
+                    Diagnostic::error(
+                        "E0104",
+                        format!("`{}` needs `{}`", kind.name, required.name),
+                        span,
+                        format!("`{}` missing", required.name),
+                    )
+                    .with_hint(format!("`{}` is {}: {}", required.name, required.ty.describe(), required.doc)),
                 );
                 return None;
             }
@@ -969,7 +1165,9 @@ impl LabBuilder<'_> {
                 }
                 Some(FieldValue::Tool(model::Tool::Probe { tip, stem: contents.quantity("stem").unwrap_or(0.0) }))
             }
-            "fingers" => Some(FieldValue::Gripper(model::Gripper::Fingers { open: contents.quantity("open")?, force: contents.quantity("force") })),
+            "fingers" => {
+                Some(FieldValue::Gripper(model::Gripper::Fingers { open: contents.quantity("open")?, force: contents.quantity("force") }))
+            }
             _ => {
                 let output = contents.count("output").and_then(|o| u32::try_from(o).ok())?;
                 Some(FieldValue::Gripper(model::Gripper::Vacuum { output }))
@@ -978,9 +1176,12 @@ impl LabBuilder<'_> {
     }
 }
 
-const PROBE_SPEC: KindSpec = KindSpec { keyword: "probe", doc: "", fields: &[], model: None, actions: false, sub_blocks: &[], entries: EntryKeys::FieldsOnly };
-const FINGERS_SPEC: KindSpec = KindSpec { keyword: "fingers", doc: "", fields: &[], model: None, actions: false, sub_blocks: &[], entries: EntryKeys::FieldsOnly };
-const VACUUM_SPEC: KindSpec = KindSpec { keyword: "vacuum", doc: "", fields: &[], model: None, actions: false, sub_blocks: &[], entries: EntryKeys::FieldsOnly };
+const PROBE_SPEC: KindSpec =
+    KindSpec { keyword: "probe", doc: "", fields: &[], model: None, actions: false, sub_blocks: &[], entries: EntryKeys::FieldsOnly };
+const FINGERS_SPEC: KindSpec =
+    KindSpec { keyword: "fingers", doc: "", fields: &[], model: None, actions: false, sub_blocks: &[], entries: EntryKeys::FieldsOnly };
+const VACUUM_SPEC: KindSpec =
+    KindSpec { keyword: "vacuum", doc: "", fields: &[], model: None, actions: false, sub_blocks: &[], entries: EntryKeys::FieldsOnly };
 
 /// Names for evaluations that resolve nothing (unit checks of values already computed).
 struct NoNames;

@@ -65,7 +65,10 @@ impl Checked {
         let candidates = self.protocols();
         let names: Vec<String> = candidates.iter().map(|p| p.name.name.clone()).collect();
         let chosen = match protocol {
-            Some(name) => candidates.iter().find(|p| p.name.name == name).ok_or_else(|| PlanError::UnknownProtocol { name: name.to_string(), available: names.clone() })?,
+            Some(name) => candidates
+                .iter()
+                .find(|p| p.name.name == name)
+                .ok_or_else(|| PlanError::UnknownProtocol { name: name.to_string(), available: names.clone() })?,
             None => match candidates.as_slice() {
                 [] => return Err(PlanError::NoProtocol),
                 [one] => one,
@@ -111,7 +114,14 @@ impl Checked {
         let mut lowering = plan::Lowering::new(&self.lab, &self.symbols, &self.sources, 0);
         let steps = lowering.protocol(chosen);
         let source = self.sources.get(FileId(0)).map(|f| f.name.clone()).unwrap_or_default();
-        Ok(Plan { format: plan::FORMAT.to_string(), protocol: chosen.name.name.clone(), source, params: plan_params, lab: self.lab.clone(), steps })
+        Ok(Plan {
+            format: plan::FORMAT.to_string(),
+            protocol: chosen.name.name.clone(),
+            source,
+            params: plan_params,
+            lab: self.lab.clone(),
+            steps,
+        })
     }
 }
 
@@ -156,7 +166,12 @@ pub fn check_loaded(loaded: Loaded) -> Checked {
         references.append(&mut checker.references);
     }
     diagnostics.sort_by(|a, b| {
-        (a.primary.span.file, a.primary.span.start, a.severity, a.code).cmp(&(b.primary.span.file, b.primary.span.start, b.severity, b.code))
+        (a.primary.span.file, a.primary.span.start, a.severity, a.code).cmp(&(
+            b.primary.span.file,
+            b.primary.span.start,
+            b.severity,
+            b.code,
+        ))
     });
     diagnostics.dedup_by(|a, b| a.code == b.code && a.primary.span == b.primary.span);
     references.sort_by_key(|r| (r.use_span.file, r.use_span.start));

@@ -26,10 +26,7 @@ impl FileSystem for DiskFileSystem {
     fn read(&self, path: &Path) -> std::io::Result<String> {
         let metadata = std::fs::metadata(path)?;
         if metadata.len() > MAX_FILE_BYTES as u64 {
-            return Err(std::io::Error::other(format!(
-                "the file has {} bytes; the limit is {MAX_FILE_BYTES}",
-                metadata.len()
-            )));
+            return Err(std::io::Error::other(format!("the file has {} bytes; the limit is {MAX_FILE_BYTES}", metadata.len())));
         }
         std::fs::read_to_string(path)
     }

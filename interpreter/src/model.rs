@@ -58,11 +58,7 @@ impl Pose {
     }
 
     pub fn isometry(&self) -> nalgebra::Isometry3<f64> {
-        let rotation = nalgebra::UnitQuaternion::from_euler_angles(
-            self.roll.to_radians(),
-            self.pitch.to_radians(),
-            self.yaw.to_radians(),
-        );
+        let rotation = nalgebra::UnitQuaternion::from_euler_angles(self.roll.to_radians(), self.pitch.to_radians(), self.yaw.to_radians());
         nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(self.x, self.y, self.z), rotation)
     }
 

@@ -85,27 +85,90 @@ pub enum StationRef {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "step", rename_all = "snake_case")]
 pub enum StepKind {
-    Let { name: String, value: Expr },
-    Goto { base: String, station: Expr },
-    Localize { station: Expr, rough: Option<Rough>, touch: bool, arm: Option<String> },
-    Pick { item: String, labware: Option<String>, from: Expr, arm: String },
-    Place { item: String, at: Expr, arm: String },
-    Grip { item: Option<String>, arm: String },
-    Release { arm: String },
-    Move { arm: String, to: Expr, speed: Option<Expr> },
-    Action { station: Expr, action: String },
-    Wait { duration: Expr },
-    WaitFor { trigger: Expr },
+    Let {
+        name: String,
+        value: Expr,
+    },
+    Goto {
+        base: String,
+        station: Expr,
+    },
+    Localize {
+        station: Expr,
+        rough: Option<Rough>,
+        touch: bool,
+        arm: Option<String>,
+    },
+    Pick {
+        item: String,
+        labware: Option<String>,
+        from: Expr,
+        arm: String,
+    },
+    Place {
+        item: String,
+        at: Expr,
+        arm: String,
+    },
+    Grip {
+        item: Option<String>,
+        arm: String,
+    },
+    Release {
+        arm: String,
+    },
+    Move {
+        arm: String,
+        to: Expr,
+        speed: Option<Expr>,
+    },
+    Action {
+        station: Expr,
+        action: String,
+    },
+    Wait {
+        duration: Expr,
+    },
+    WaitFor {
+        trigger: Expr,
+    },
     /// Detects and decodes QR codes; the list of detections goes into `into`.
-    Scan { into: Option<String>, zone: String, camera: String },
+    Scan {
+        into: Option<String>,
+        zone: String,
+        camera: String,
+    },
     /// Averages a live pose; the result goes into `into`.
-    Measure { into: Option<String>, source: Expr, frames: Expr, reject: Option<Expr> },
-    Log { args: Vec<Expr> },
-    Assert { condition: Expr, message: Option<Expr> },
-    Repeat { count: Expr, body: Vec<Step> },
-    RepeatUntil { condition: Expr, body: Vec<Step> },
-    ForEach { var: String, list: Expr, body: Vec<Step> },
-    If { branches: Vec<Branch>, otherwise: Option<Vec<Step>> },
+    Measure {
+        into: Option<String>,
+        source: Expr,
+        frames: Expr,
+        reject: Option<Expr>,
+    },
+    Log {
+        args: Vec<Expr>,
+    },
+    Assert {
+        condition: Expr,
+        message: Option<Expr>,
+    },
+    Repeat {
+        count: Expr,
+        body: Vec<Step>,
+    },
+    RepeatUntil {
+        condition: Expr,
+        body: Vec<Step>,
+    },
+    ForEach {
+        var: String,
+        list: Expr,
+        body: Vec<Step>,
+    },
+    If {
+        branches: Vec<Branch>,
+        otherwise: Option<Vec<Step>>,
+    },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -157,19 +220,53 @@ pub enum FramePath {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum PlanValue {
-    Bool { value: bool },
-    Text { value: String },
-    Count { value: u64 },
-    Number { value: f64 },
+    Bool {
+        value: bool,
+    },
+    Text {
+        value: String,
+    },
+    Count {
+        value: u64,
+    },
+    Number {
+        value: f64,
+    },
     /// In the dimension's unit: mm, s, deg, N, mm/s, kg, px.
-    Quantity { value: f64, unit: String },
-    Pose { pose: PlanPose },
-    Point { x: f64, y: f64, z: f64, frame: Option<Frame> },
-    Offset { x: f64, y: f64, z: f64, roll: f64, pitch: f64, yaw: f64 },
-    Tuple { items: Vec<PlanValue> },
-    List { items: Vec<PlanValue> },
-    Entity { kind: Kind, name: String },
-    Filter { iqr: f64 },
+    Quantity {
+        value: f64,
+        unit: String,
+    },
+    Pose {
+        pose: PlanPose,
+    },
+    Point {
+        x: f64,
+        y: f64,
+        z: f64,
+        frame: Option<Frame>,
+    },
+    Offset {
+        x: f64,
+        y: f64,
+        z: f64,
+        roll: f64,
+        pitch: f64,
+        yaw: f64,
+    },
+    Tuple {
+        items: Vec<PlanValue>,
+    },
+    List {
+        items: Vec<PlanValue>,
+    },
+    Entity {
+        kind: Kind,
+        name: String,
+    },
+    Filter {
+        iqr: f64,
+    },
 }
 
 /// A pose as in [`model::Pose`], whose frame may still be missing inside an expression.
@@ -288,11 +385,20 @@ pub enum PlanError {
     /// The program has errors; the plan needs a clean check.
     NotChecked(usize),
     NoProtocol,
-    UnknownProtocol { name: String, available: Vec<String> },
+    UnknownProtocol {
+        name: String,
+        available: Vec<String>,
+    },
     /// Several protocols and none chosen.
     Ambiguous(Vec<String>),
-    UnknownParam { name: String, available: Vec<String> },
-    BadParam { name: String, message: String },
+    UnknownParam {
+        name: String,
+        available: Vec<String>,
+    },
+    BadParam {
+        name: String,
+        message: String,
+    },
 }
 
 impl std::fmt::Display for PlanError {
@@ -388,6 +494,13 @@ impl<'a> Lowering<'a> {
         }
     }
 
+    /// Items stay known for the rest of the protocol, as in the checker.
+    fn declare_item(&mut self, name: &str) {
+        if let Some(scope) = self.locals.first_mut() {
+            scope.insert(name.to_string(), Local::Var);
+        }
+    }
+
     fn local(&self, name: &str) -> Option<Local> {
         self.locals.iter().rev().find_map(|s| s.get(name).copied())
     }
@@ -406,7 +519,14 @@ impl<'a> Lowering<'a> {
             }
         }
         let resources: BTreeSet<Resource> = resources.into_iter().collect();
-        Step { id, location: self.sources.location(span), span: (span.start, span.end), resources: resources.into_iter().collect(), kind, on_failure: None }
+        Step {
+            id,
+            location: self.sources.location(span),
+            span: (span.start, span.end),
+            resources: resources.into_iter().collect(),
+            kind,
+            on_failure: None,
+        }
     }
 
     fn stmt(&mut self, stmt: &ast::Stmt, out: &mut Vec<Step>) {
@@ -459,7 +579,13 @@ impl<'a> Lowering<'a> {
             StmtKind::Localize { station, strategy, arm } => {
                 let station = self.expr(station);
                 let has = |p: &str| strategy.iter().any(|s| s.name == p);
-                let rough = if has("vl") { Some(Rough::Vl) } else if has("cv") { Some(Rough::Cv) } else { None };
+                let rough = if has("vl") {
+                    Some(Rough::Vl)
+                } else if has("cv") {
+                    Some(Rough::Cv)
+                } else {
+                    None
+                };
                 let mut resources: Vec<Resource> = station_resource(&station).into_iter().collect();
                 if let Some(arm) = arm {
                     resources.push(Resource::Arm(arm.name.clone()));
@@ -477,7 +603,7 @@ impl<'a> Lowering<'a> {
                 let mut resources = vec![Resource::Arm(arm.name.clone())];
                 resources.extend(target_station(&from));
                 let labware = item.labware.as_ref().map(|l| l.name.clone()).or_else(|| storage_labware(self.lab, &from));
-                self.declare(&item.name.name);
+                self.declare_item(&item.name.name);
                 (StepKind::Pick { item: item.name.name.clone(), labware, from, arm: arm.name.clone() }, resources)
             }
             StmtKind::Place { item, at, arm } => {
@@ -488,9 +614,12 @@ impl<'a> Lowering<'a> {
             }
             StmtKind::Grip { item, arm } => {
                 if let Some(item) = item {
-                    self.declare(&item.name.name);
+                    self.declare_item(&item.name.name);
                 }
-                (StepKind::Grip { item: item.as_ref().map(|i| i.name.name.clone()), arm: arm.name.clone() }, vec![Resource::Arm(arm.name.clone())])
+                (
+                    StepKind::Grip { item: item.as_ref().map(|i| i.name.name.clone()), arm: arm.name.clone() },
+                    vec![Resource::Arm(arm.name.clone())],
+                )
             }
             StmtKind::Release { arm, .. } => (StepKind::Release { arm: arm.name.clone() }, vec![Resource::Arm(arm.name.clone())]),
             StmtKind::Move { arm, to, speed } => (
@@ -568,12 +697,8 @@ impl<'a> Lowering<'a> {
         if let Some(into) = &into {
             resources.push(Resource::Var(into.clone()));
         }
-        let kind = StepKind::Measure {
-            into,
-            source,
-            frames: self.expr(&measure.frames),
-            reject: measure.reject.as_ref().map(|r| self.expr(r)),
-        };
+        let kind =
+            StepKind::Measure { into, source, frames: self.expr(&measure.frames), reject: measure.reject.as_ref().map(|r| self.expr(r)) };
         (kind, resources)
     }
 
@@ -608,7 +733,9 @@ impl<'a> Lowering<'a> {
                 args: args.iter().map(|a| Arg { name: a.name.as_ref().map(|n| n.name.clone()), value: self.expr(&a.value) }).collect(),
             },
             ExprKind::List(items) => Expr::List { items: items.iter().map(|i| self.expr(i)).collect() },
-            ExprKind::Tuple { items, unit } => Expr::Tuple { items: items.iter().map(|i| self.expr(i)).collect(), unit: unit.as_ref().map(|u| u.name.clone()) },
+            ExprKind::Tuple { items, unit } => {
+                Expr::Tuple { items: items.iter().map(|i| self.expr(i)).collect(), unit: unit.as_ref().map(|u| u.name.clone()) }
+            }
             ExprKind::Unary { op, operand } => Expr::Unary {
                 op: match op {
                     ast::UnaryOp::Neg => "-".to_string(),
@@ -616,10 +743,14 @@ impl<'a> Lowering<'a> {
                 },
                 operand: Box::new(self.expr(operand)),
             },
-            ExprKind::Binary { op, lhs, rhs } => Expr::Binary { op: op.symbol().to_string(), lhs: Box::new(self.expr(lhs)), rhs: Box::new(self.expr(rhs)) },
+            ExprKind::Binary { op, lhs, rhs } => {
+                Expr::Binary { op: op.symbol().to_string(), lhs: Box::new(self.expr(lhs)), rhs: Box::new(self.expr(rhs)) }
+            }
             ExprKind::InFrame { value, frame } => Expr::InFrame { value: Box::new(self.expr(value)), frame: self.frame_path(frame) },
             // Literals always fold; these arms only keep the match total.
-            ExprKind::Number(_) | ExprKind::Quantity { .. } | ExprKind::Text(_) | ExprKind::Bool(_) => Expr::Const { value: PlanValue::Bool { value: false } },
+            ExprKind::Number(_) | ExprKind::Quantity { .. } | ExprKind::Text(_) | ExprKind::Bool(_) => {
+                Expr::Const { value: PlanValue::Bool { value: false } }
+            }
         }
     }
 
@@ -700,7 +831,9 @@ fn expression_vars(kind: &StepKind, resources: &mut Vec<Resource>) {
         StepKind::Action { station, .. } => vec![station],
         StepKind::Wait { duration } => vec![duration],
         StepKind::WaitFor { trigger } => vec![trigger],
-        StepKind::Measure { source, frames, reject, .. } => std::iter::once(source).chain(std::iter::once(frames)).chain(reject.iter()).collect(),
+        StepKind::Measure { source, frames, reject, .. } => {
+            std::iter::once(source).chain(std::iter::once(frames)).chain(reject.iter()).collect()
+        }
         StepKind::Log { args } => args.iter().collect(),
         StepKind::Assert { condition, message } => std::iter::once(condition).chain(message.iter()).collect(),
         StepKind::Repeat { count, .. } => vec![count],

@@ -365,10 +365,7 @@ pub fn struct_fields(kind: &str) -> Option<&'static [FieldSpec]> {
         required("tip", LENGTH, "Diameter of the spherical tip."),
         field("stem", LENGTH, "Length of the stem from the flange to the tip centre."),
     ];
-    const FINGERS: &[FieldSpec] = &[
-        required("open", LENGTH, "Opening width."),
-        field("force", FORCE, "Grip force."),
-    ];
+    const FINGERS: &[FieldSpec] = &[required("open", LENGTH, "Opening width."), field("force", FORCE, "Grip force.")];
     const VACUUM: &[FieldSpec] = &[required("output", FieldTy::Count, "The digital output that switches the vacuum.")];
     match kind {
         "probe" => Some(PROBE),

@@ -84,13 +84,7 @@ impl SourceMap {
             Some(file) => {
                 let (line, column) = file.line_col(span.start as usize);
                 let (end_line, end_column) = file.line_col(span.end as usize);
-                Location {
-                    file: file.name.clone(),
-                    line: line + 1,
-                    column: column + 1,
-                    end_line: end_line + 1,
-                    end_column: end_column + 1,
-                }
+                Location { file: file.name.clone(), line: line + 1, column: column + 1, end_line: end_line + 1, end_column: end_column + 1 }
             }
             None => Location { file: String::from("?"), line: 0, column: 0, end_line: 0, end_column: 0 },
         }

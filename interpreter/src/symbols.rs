@@ -78,8 +78,13 @@ pub fn collect(loaded: &Loaded, diagnostics: &mut Vec<Diagnostic>) -> Symbols {
                 Item::Lab(lab) => {
                     if let Some((_, first, _)) = &symbols.lab {
                         diagnostics.push(
-                            Diagnostic::error("E0102", format!("a second lab `{}`: a program describes one cell", lab.name.name), lab.name.span, "second lab")
-                                .with_label(first.span, format!("the lab `{}` is declared here", first.name)),
+                            Diagnostic::error(
+                                "E0102",
+                                format!("a second lab `{}`: a program describes one cell", lab.name.name),
+                                lab.name.span,
+                                "second lab",
+                            )
+                            .with_label(first.span, format!("the lab `{}` is declared here", first.name)),
                         );
                         continue;
                     }
@@ -94,8 +99,13 @@ pub fn collect(loaded: &Loaded, diagnostics: &mut Vec<Diagnostic>) -> Symbols {
                     }
                     if let Some(first) = protocol_names.get(&protocol.name.name) {
                         diagnostics.push(
-                            Diagnostic::error("E0102", format!("protocol `{}` is declared twice", protocol.name.name), protocol.name.span, "declared again")
-                                .with_label(*first, "first declared here"),
+                            Diagnostic::error(
+                                "E0102",
+                                format!("protocol `{}` is declared twice", protocol.name.name),
+                                protocol.name.span,
+                                "declared again",
+                            )
+                            .with_label(*first, "first declared here"),
                         );
                         continue;
                     }
@@ -122,7 +132,12 @@ pub fn collect(loaded: &Loaded, diagnostics: &mut Vec<Diagnostic>) -> Symbols {
                             Some(&item) => bring(&mut scope, &symbols.models, &name.name, item, name.span, diagnostics),
                             None => {
                                 let module_name = &loaded.modules[import.module].name;
-                                let mut d = Diagnostic::error("E0108", format!("`{module_name}` has no item `{}`", name.name), name.span, "not in that module");
+                                let mut d = Diagnostic::error(
+                                    "E0108",
+                                    format!("`{module_name}` has no item `{}`", name.name),
+                                    name.span,
+                                    "not in that module",
+                                );
                                 if let Some(near) = did_you_mean(&name.name, from.keys().map(String::as_str)) {
                                     d = d.with_hint(format!("did you mean `{near}`?"));
                                 } else if !from.is_empty() {
@@ -165,7 +180,13 @@ fn unknown_kind(kind: &ast::Ident) -> Diagnostic {
     d
 }
 
-fn collect_top_decl(symbols: &mut Symbols, own: &mut HashMap<String, usize>, module: usize, decl: &Decl, diagnostics: &mut Vec<Diagnostic>) {
+fn collect_top_decl(
+    symbols: &mut Symbols,
+    own: &mut HashMap<String, usize>,
+    module: usize,
+    decl: &Decl,
+    diagnostics: &mut Vec<Diagnostic>,
+) {
     let Some(kind) = ModelKind::from_keyword(&decl.kind.name) else {
         if Kind::from_keyword(&decl.kind.name).is_some() {
             diagnostics.push(
@@ -192,8 +213,13 @@ fn collect_lab_decl(symbols: &mut Symbols, decl: &Decl, diagnostics: &mut Vec<Di
     let Some(kind) = Kind::from_keyword(&decl.kind.name) else {
         if ModelKind::from_keyword(&decl.kind.name).is_some() {
             diagnostics.push(
-                Diagnostic::error("E0107", format!("a {} declaration goes at the top of a file, not inside the lab", decl.kind.name), decl.kind.span, "inside a lab")
-                    .with_hint("move it before `lab` (or into a module you import)"),
+                Diagnostic::error(
+                    "E0107",
+                    format!("a {} declaration goes at the top of a file, not inside the lab", decl.kind.name),
+                    decl.kind.span,
+                    "inside a lab",
+                )
+                .with_hint("move it before `lab` (or into a module you import)"),
             );
         } else {
             diagnostics.push(unknown_kind(&decl.kind));

@@ -1,0 +1,49 @@
+# `make demo` runs the main job and `make test` the whole suite; both install what they need
+# first (see .ci/deps.sh), so they work on a fresh Debian machine with only the Rust toolchain.
+
+CARGO ?= cargo
+LABFLOW := target/release/labflow
+EXAMPLES := protocols/cmc.lab protocols/qr_sort.lab protocols/scanner_pick.lab
+
+.PHONY: all deps build demo test unit lint examples bench fuzz clean
+
+all: build
+
+deps:
+	@bash .ci/deps.sh
+
+build: deps
+	$(CARGO) build --release --locked
+
+# The main job: check the example protocols, then compile the CMC protocol to its plan.
+demo: build
+	$(LABFLOW) check $(EXAMPLES)
+	$(LABFLOW) plan protocols/cmc.lab
+
+# The whole suite: formatting, lints, unit and integration tests, and the examples checked clean.
+test: deps lint unit examples
+
+unit:
+	$(CARGO) test --workspace --locked
+
+lint:
+	$(CARGO) fmt --all --check
+	$(CARGO) clippy --workspace --all-targets --locked -- -D warnings
+
+# The examples must check with no errors and no warnings.
+examples: build
+	@for f in $(EXAMPLES); do \
+	  out=$$($(LABFLOW) check --color never --format json $$f) || { echo "$$out"; exit 1; }; \
+	  echo "$$out" | grep -q '"warnings": 0' || { echo "$$f has warnings:"; $(LABFLOW) check --color never $$f; exit 1; }; \
+	  echo "$$f: clean"; \
+	done
+
+bench: deps
+	$(CARGO) bench --workspace --locked
+
+# Coverage-guided fuzzing of the parser and checker (needs a nightly toolchain and cargo-fuzz).
+fuzz:
+	cd fuzz && cargo +nightly fuzz run parse_check -- -max_total_time=300
+
+clean:
+	$(CARGO) clean
