@@ -75,6 +75,29 @@ mod tests {
     }
 
     #[test]
+    fn keywords_are_exactly_the_words_names_cannot_be() {
+        use super::{LabParser, Rule, KEYWORDS};
+        use pest::Parser;
+        let is_name = |word: &str| LabParser::parse(Rule::ident, word).is_ok_and(|mut p| p.next().is_some_and(|p| p.as_str() == word));
+        for keyword in KEYWORDS {
+            assert!(!is_name(keyword), "`{keyword}` parsed as a name");
+            // One letter more or less is a name again.
+            assert!(is_name(&format!("{keyword}x")), "`{keyword}x` is a name");
+            assert!(is_name(&format!("{keyword}_1")), "`{keyword}_1` is a name");
+            if keyword.len() > 1 {
+                assert!(
+                    is_name(&keyword[..keyword.len() - 1]) || KEYWORDS.contains(&&keyword[..keyword.len() - 1]),
+                    "`{}`",
+                    &keyword[..keyword.len() - 1]
+                );
+            }
+        }
+        for name in ["rack", "r1", "_x", "tool", "label", "format", "ask"] {
+            assert!(is_name(name), "`{name}` is a name");
+        }
+    }
+
+    #[test]
     fn suggestions_stay_close() {
         assert_eq!(did_you_mean("pipeting", ["pipetting", "sealer"]), Some("pipetting"));
         assert_eq!(did_you_mean("xyz", ["pipetting", "sealer"]), None);

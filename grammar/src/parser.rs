@@ -178,7 +178,12 @@ fn error_position(error: &pest::error::Error<Rule>) -> usize {
 fn token_words(token: String) -> Option<Expected> {
     let chars: Vec<char> = token.chars().collect();
     if let [start, '.', '.', _end] = chars.as_slice() {
-        return Some(if start.is_ascii_digit() { Expected::Number } else { Expected::Name });
+        return match start {
+            c if c.is_ascii_digit() => Some(Expected::Number),
+            c if c.is_ascii_alphabetic() => Some(Expected::Name),
+            // Whitespace and the `/` that opens a comment.
+            _ => None,
+        };
     }
     match token.as_str() {
         " " | "\t" | "\n" | "\r" | "//" | "/*" | "BUILTIN_RULE" | "" => None,
@@ -199,15 +204,7 @@ fn rule_words(rule: Rule) -> Option<Expected> {
         Rule::decl => Expected::Declaration,
         Rule::type_expr => Expected::Type,
         Rule::EOI => Expected::EndOfFile,
-        Rule::expr
-        | Rule::expr_and
-        | Rule::expr_not
-        | Rule::expr_cmp
-        | Rule::expr_add
-        | Rule::expr_mul
-        | Rule::expr_neg
-        | Rule::postfix
-        | Rule::value => Expected::Expression,
+        Rule::expr | Rule::value => Expected::Expression,
         _ => return None,
     })
 }
@@ -335,6 +332,52 @@ fn misspelt_keyword(source: &str, position: usize) -> Option<&'static str> {
 
 // ---------------------------------------------------------------------------------------------
 // From pairs to the tree
+
+/// Binding powers, loosest first. `not` takes a comparison as its operand (`not a == b` is
+/// `not (a == b)`), unary minus takes a product's factor (`-a * b` is `(-a) * b`).
+const OR: u8 = 1;
+const AND: u8 = 2;
+const NOT_OPERAND: u8 = 3;
+const COMPARE: u8 = 4;
+const ADD: u8 = 5;
+const MULTIPLY: u8 = 6;
+const NEG_OPERAND: u8 = 7;
+
+fn infix(pair: &Pair<Rule>) -> Option<(BinaryOp, u8)> {
+    Some(match (pair.as_rule(), pair.as_str()) {
+        (Rule::op_or, _) => (BinaryOp::Or, OR),
+        (Rule::op_and, _) => (BinaryOp::And, AND),
+        (Rule::op_cmp, "==") => (BinaryOp::Eq, COMPARE),
+        (Rule::op_cmp, "!=") => (BinaryOp::Ne, COMPARE),
+        (Rule::op_cmp, "<") => (BinaryOp::Lt, COMPARE),
+        (Rule::op_cmp, "<=") => (BinaryOp::Le, COMPARE),
+        (Rule::op_cmp, ">") => (BinaryOp::Gt, COMPARE),
+        (Rule::op_cmp, ">=") => (BinaryOp::Ge, COMPARE),
+        (Rule::op_add, "+") => (BinaryOp::Add, ADD),
+        (Rule::op_add, "-") => (BinaryOp::Sub, ADD),
+        (Rule::op_mul, "*") => (BinaryOp::Mul, MULTIPLY),
+        (Rule::op_mul, "/") => (BinaryOp::Div, MULTIPLY),
+        _ => return None,
+    })
+}
+
+/// The flat children of an `expr`, consumed left to right.
+struct Row<'i> {
+    tokens: Vec<Pair<'i, Rule>>,
+    next: usize,
+}
+
+impl<'i> Row<'i> {
+    fn peek(&self) -> Option<&Pair<'i, Rule>> {
+        self.tokens.get(self.next)
+    }
+
+    fn take(&mut self, builder: &Builder) -> BuildResult<Pair<'i, Rule>> {
+        let token = self.tokens.get(self.next).cloned().ok_or_else(|| builder.bug(0, "an expression ended early"))?;
+        self.next += 1;
+        Ok(token)
+    }
+}
 
 /// The end of the last token in `source[start..end]`, skipping trailing whitespace and comments.
 fn trim_trivia(source: &str, start: usize, end: usize) -> usize {
@@ -922,75 +965,84 @@ impl<'s> Builder<'s> {
 
     // --- expressions ---------------------------------------------------------------------
 
+    /// An expression: its flat row of operands and operators, arranged by precedence.
     fn expr(&self, pair: Pair<Rule>) -> BuildResult<Expr> {
-        let _depth = self.descend(1, &pair)?;
-        match pair.as_rule() {
-            Rule::expr | Rule::expr_and | Rule::expr_add | Rule::expr_mul | Rule::expr_cmp => self.binary_chain(pair),
-            Rule::expr_not | Rule::expr_neg => self.prefixed(pair),
-            Rule::postfix => self.postfix(pair),
-            _ => self.primary(pair),
+        if pair.as_rule() != Rule::expr {
+            return self.primary(pair);
         }
+        let tokens: Vec<Pair<Rule>> = Children::new(pair.clone()).collect();
+        // Each operator and postfix operator adds at most one level to the tree.
+        let levels = tokens
+            .iter()
+            .filter(|t| {
+                matches!(
+                    t.as_rule(),
+                    Rule::op_or
+                        | Rule::op_and
+                        | Rule::op_not
+                        | Rule::op_cmp
+                        | Rule::op_add
+                        | Rule::op_mul
+                        | Rule::op_neg
+                        | Rule::member
+                        | Rule::index
+                        | Rule::call
+                        | Rule::frame_suffix
+                )
+            })
+            .count();
+        let _depth = self.descend(levels + 1, &pair)?;
+        let mut row = Row { tokens, next: 0 };
+        let expr = self.climb(&mut row, 0)?;
+        if let Some(extra) = row.peek() {
+            return Err(self.unexpected(extra));
+        }
+        Ok(expr)
     }
 
-    /// `a op b op c`, left-associative.
-    fn binary_chain(&self, pair: Pair<Rule>) -> BuildResult<Expr> {
-        let operators = pair.clone().into_inner().count() / 2;
-        let _depth = self.descend(operators, &pair)?;
-        let mut c = Children::new(pair);
-        let mut lhs = self.expr(c.expect(self)?)?;
-        while let Some(op) = c.next() {
-            let op = match (op.as_rule(), op.as_str()) {
-                (Rule::op_or, _) => BinaryOp::Or,
-                (Rule::op_and, _) => BinaryOp::And,
-                (_, "+") => BinaryOp::Add,
-                (_, "-") => BinaryOp::Sub,
-                (_, "*") => BinaryOp::Mul,
-                (_, "/") => BinaryOp::Div,
-                (_, "==") => BinaryOp::Eq,
-                (_, "!=") => BinaryOp::Ne,
-                (_, "<") => BinaryOp::Lt,
-                (_, "<=") => BinaryOp::Le,
-                (_, ">") => BinaryOp::Gt,
-                (_, ">=") => BinaryOp::Ge,
-                _ => return Err(self.unexpected(&op)),
-            };
-            let rhs = self.expr(c.expect(self)?)?;
+    /// Precedence climbing over the row: parses everything that binds tighter than `min`.
+    fn climb(&self, row: &mut Row, min: u8) -> BuildResult<Expr> {
+        let mut lhs = match row.peek().map(|p| p.as_rule()) {
+            Some(Rule::op_not) => {
+                let op = row.take(self)?;
+                let operand = self.climb(row, NOT_OPERAND)?;
+                let span = self.span(&op).to(operand.span);
+                Expr { kind: ExprKind::Unary { op: UnaryOp::Not, operand: Box::new(operand) }, span }
+            }
+            Some(Rule::op_neg) => {
+                let op = row.take(self)?;
+                let operand = self.climb(row, NEG_OPERAND)?;
+                let span = self.span(&op).to(operand.span);
+                Expr { kind: ExprKind::Unary { op: UnaryOp::Neg, operand: Box::new(operand) }, span }
+            }
+            _ => self.operand(row)?,
+        };
+        while let Some(op_pair) = row.peek() {
+            let Some((op, power)) = infix(op_pair) else { break };
+            if power < min {
+                break;
+            }
+            row.take(self)?;
+            // Left-associative: the right side binds strictly tighter.
+            let rhs = self.climb(row, power + 1)?;
             let span = lhs.span.to(rhs.span);
             lhs = Expr { kind: ExprKind::Binary { op, lhs: Box::new(lhs), rhs: Box::new(rhs) }, span };
         }
         Ok(lhs)
     }
 
-    /// `not not x` or `- - x`: the operators are collected, then applied innermost first.
-    fn prefixed(&self, pair: Pair<Rule>) -> BuildResult<Expr> {
-        let operators = pair.clone().into_inner().count().saturating_sub(1);
-        let _depth = self.descend(operators, &pair)?;
-        let mut ops = Vec::new();
-        let mut operand = None;
-        for child in Children::new(pair) {
-            match child.as_rule() {
-                Rule::op_not => ops.push((UnaryOp::Not, self.span(&child))),
-                Rule::op_neg => ops.push((UnaryOp::Neg, self.span(&child))),
-                _ => operand = Some(self.expr(child)?),
+    /// A primary with its postfix operators: `.member`, `[index]`, `(args)`, `in FRAME`.
+    fn operand(&self, row: &mut Row) -> BuildResult<Expr> {
+        let first = row.take(self)?;
+        let mut expr = self.primary(first)?;
+        while let Some(op) = row.peek() {
+            let rule = op.as_rule();
+            if !matches!(rule, Rule::member | Rule::index | Rule::call | Rule::frame_suffix) {
+                break;
             }
-        }
-        let mut expr = operand.ok_or_else(|| self.bug(0, "a prefix operator without operand"))?;
-        for (op, op_span) in ops.into_iter().rev() {
-            let span = op_span.to(expr.span);
-            expr = Expr { kind: ExprKind::Unary { op, operand: Box::new(expr) }, span };
-        }
-        Ok(expr)
-    }
-
-    fn postfix(&self, pair: Pair<Rule>) -> BuildResult<Expr> {
-        let operators = pair.clone().into_inner().count().saturating_sub(1);
-        let _depth = self.descend(operators, &pair)?;
-        let mut c = Children::new(pair);
-        let mut expr = self.primary(c.expect(self)?)?;
-        for op in c {
-            let op_span = self.span(&op);
-            let span = expr.span.to(op_span);
-            let kind = match op.as_rule() {
+            let op = row.take(self)?;
+            let span = expr.span.to(self.span(&op));
+            let kind = match rule {
                 Rule::member => ExprKind::Member { base: Box::new(expr), name: self.ident(Children::new(op).expect(self)?) },
                 Rule::index => ExprKind::Index { base: Box::new(expr), index: Box::new(self.expr(Children::new(op).expect(self)?)?) },
                 Rule::call => {
@@ -1007,8 +1059,7 @@ impl<'s> Builder<'s> {
                     }
                     ExprKind::Call { callee: Box::new(expr), args }
                 }
-                Rule::frame_suffix => ExprKind::InFrame { value: Box::new(expr), frame: self.path(Children::new(op).expect(self)?) },
-                _ => return Err(self.unexpected(&op)),
+                _ => ExprKind::InFrame { value: Box::new(expr), frame: self.path(Children::new(op).expect(self)?) },
             };
             expr = Expr { kind, span };
         }

@@ -77,6 +77,13 @@ impl State {
     }
 }
 
+fn join_into(slot: &mut Option<State>, state: State) {
+    *slot = Some(match slot.take() {
+        Some(existing) => existing.join(&state),
+        None => state,
+    });
+}
+
 fn join_all(states: &[State]) -> Option<State> {
     let (first, rest) = states.split_first()?;
     Some(rest.iter().fold(first.clone(), |acc, s| acc.join(s)))
@@ -158,8 +165,8 @@ pub struct Checker<'a> {
     scopes: Vec<HashMap<String, Binding>>,
     fuel: u64,
     out_of_fuel: bool,
-    /// Failure states collected for each enclosing handler, innermost last.
-    collectors: Vec<Vec<State>>,
+    /// For each enclosing handler, innermost last: the join of the states its failures leave.
+    collectors: Vec<Option<State>>,
 }
 
 impl<'a> Checker<'a> {
@@ -346,7 +353,7 @@ impl<'a> Checker<'a> {
     /// state the failure leaves for the handlers that will see it.
     fn may_fail(&mut self, step: &str, span: Span, failure_state: State) {
         match self.collectors.last_mut() {
-            Some(collector) => collector.push(failure_state),
+            Some(collector) => join_into(collector, failure_state),
             None => self.diagnostics.push(
                 Diagnostic::warning(
                     "W0601",
@@ -377,7 +384,7 @@ impl<'a> Checker<'a> {
         if !handled {
             return self.stmt_kind(stmt, state);
         }
-        self.collectors.push(Vec::new());
+        self.collectors.push(None);
         let out = if stmt.retry.is_some() {
             // A retry starts the statement again from whatever state the failure left.
             let mut entry = state;
@@ -385,11 +392,13 @@ impl<'a> Checker<'a> {
             loop {
                 let mark = self.diagnostics.len();
                 if let Some(c) = self.collectors.last_mut() {
-                    c.clear();
+                    *c = None;
                 }
                 let out = self.stmt_kind(stmt, entry.clone());
-                let failures = self.collectors.last().cloned().unwrap_or_default();
-                let next = failures.iter().fold(entry.clone(), |acc, s| acc.join(s));
+                let next = match self.collectors.last().and_then(Option::as_ref) {
+                    Some(failed) => entry.join(failed),
+                    None => entry.clone(),
+                };
                 passes += 1;
                 if next == entry || passes >= MAX_LOOP_PASSES {
                     break out;
@@ -400,10 +409,10 @@ impl<'a> Checker<'a> {
         } else {
             self.stmt_kind(stmt, state.clone())
         };
-        let failures = self.collectors.pop().unwrap_or_default();
+        let failures = self.collectors.pop().flatten();
         match &stmt.recover {
             Some(recover) => {
-                let Some(failed) = join_all(&failures) else {
+                let Some(failed) = failures else {
                     self.diagnostics.push(
                         Diagnostic::warning(
                             "W0602",
@@ -421,9 +430,13 @@ impl<'a> Checker<'a> {
             None => {
                 // Retries exhausted: the failure goes on to the next handler out.
                 match self.collectors.last_mut() {
-                    Some(outer) => outer.extend(failures),
+                    Some(outer) => {
+                        if let Some(failed) = failures {
+                            join_into(outer, failed);
+                        }
+                    }
                     None => {
-                        if !failures.is_empty() {
+                        if failures.is_some() {
                             self.diagnostics.push(
                                 Diagnostic::warning(
                                     "W0601",
