@@ -4,13 +4,12 @@
 # packages are present.
 set -euo pipefail
 
-# package:command-or-file that shows it is installed
-needs=(
-  "pkg-config:pkg-config"
-)
+# package:command-or-file that shows it is installed. Nothing yet: the language and the
+# checker need only the Rust toolchain. The vision drivers will add OpenCV and clang here.
+needs=()
 
 missing=()
-for entry in "${needs[@]}"; do
+for entry in ${needs[@]+"${needs[@]}"}; do
   package=${entry%%:*}
   probe=${entry#*:}
   if [[ "$probe" == /* ]]; then

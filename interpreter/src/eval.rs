@@ -304,7 +304,16 @@ impl Eval<'_> {
                 }
                 None => Some(Typed::unknown()),
             },
-            (Ty::Entity(Kind::Scanner), "pose") => Some(Typed::dynamic(Ty::LivePose(Frame::World))),
+            // The scanner's pose comes out in the frame its markers are declared in.
+            (Ty::Entity(Kind::Scanner), "pose") => {
+                let frame = entity_name
+                    .as_deref()
+                    .and_then(|s| self.lab.scanner(s))
+                    .and_then(|s| self.lab.marker_set(&s.markers))
+                    .and_then(|m| m.markers.first().map(|(_, p)| p.frame.clone()))
+                    .unwrap_or(Frame::World);
+                Some(Typed::dynamic(Ty::LivePose(frame)))
+            }
             (Ty::Entity(Kind::Scanner), "button") => Some(Typed::dynamic(Ty::Trigger)),
             (Ty::Detection(_), "label") => Some(Typed::dynamic(Ty::Text)),
             (Ty::Detection(frame), "pose") => Some(Typed::dynamic(Ty::Pose(Some(frame.clone())))),

@@ -326,8 +326,21 @@ impl LabBuilder<'_> {
                         }
                         self.diagnostics.push(d);
                     }
-                    let mut markers = Vec::new();
+                    let mut markers: Vec<(u32, Pose)> = Vec::new();
                     for (key, span, pose) in &contents.entries {
+                        if let Some((_, first)) = markers.first() {
+                            if first.frame != pose.frame {
+                                self.error(
+                                    "E0201",
+                                    format!(
+                                        "every marker of `{}` must be in one frame: this one is in `{}`, the first in `{}`",
+                                        entity.name, pose.frame, first.frame
+                                    ),
+                                    *span,
+                                    "another frame",
+                                );
+                            }
+                        }
                         if let KeyKind::Number(id) = key {
                             match id.parse::<u32>() {
                                 Ok(id) => markers.push((id, pose.clone())),
