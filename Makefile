@@ -5,7 +5,7 @@ CARGO ?= cargo
 LABFLOW := target/release/labflow
 EXAMPLES := protocols/cmc.lab protocols/qr_sort.lab protocols/scanner_pick.lab
 
-.PHONY: all deps build demo test unit lint examples bench fuzz clean
+.PHONY: all deps build demo test unit lint bench fuzz clean
 
 all: build
 
@@ -20,8 +20,9 @@ demo: build
 	$(LABFLOW) check $(EXAMPLES)
 	$(LABFLOW) plan protocols/cmc.lab
 
-# The whole suite: formatting, lints, unit and integration tests, and the examples checked clean.
-test: deps lint unit examples
+# The whole suite: formatting, lints, unit and integration tests (the examples are checked clean
+# by tests/examples.rs).
+test: deps lint unit
 
 unit:
 	$(CARGO) test --workspace --locked
@@ -29,14 +30,6 @@ unit:
 lint:
 	$(CARGO) fmt --all --check
 	$(CARGO) clippy --workspace --all-targets --locked -- -D warnings
-
-# The examples must check with no errors and no warnings.
-examples: build
-	@for f in $(EXAMPLES); do \
-	  out=$$($(LABFLOW) check --color never --format json $$f) || { echo "$$out"; exit 1; }; \
-	  echo "$$out" | grep -q '"warnings": 0' || { echo "$$f has warnings:"; $(LABFLOW) check --color never $$f; exit 1; }; \
-	  echo "$$f: clean"; \
-	done
 
 bench: deps
 	$(CARGO) bench --workspace --locked
