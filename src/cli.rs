@@ -62,6 +62,41 @@ enum Command {
         #[arg(long, short)]
         output: Option<PathBuf>,
     },
+    /// Run a protocol against the simulated lab, in virtual time.
+    DryRun {
+        file: PathBuf,
+        /// The protocol to run, when the file has several.
+        #[arg(long)]
+        protocol: Option<String>,
+        /// A parameter value, `NAME=VALUE`.
+        #[arg(long = "param", value_name = "NAME=VALUE")]
+        params: Vec<String>,
+        /// Seed of the simulated world (disturbances, noise, faults); the same seed gives the same run.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Monte Carlo: this many runs over fresh disturbances and noise, on every core.
+        #[arg(long, default_value_t = 1)]
+        runs: usize,
+        /// Localize every station this way instead of as the protocol says: vl, cv, cv+touch, vl+touch.
+        #[arg(long)]
+        strategy: Option<String>,
+        /// Inject a fault: KIND@p=P, KIND@step=N or KIND@n=N (kinds: marker-not-seen, no-contact,
+        /// qr-unreadable, grasp-lost, instrument-error, disconnect).
+        #[arg(long = "fault", value_name = "SPEC")]
+        faults: Vec<String>,
+        /// How far instruments stand from their nominal poses: `MM,DEG` (default 10,5).
+        #[arg(long, value_name = "MM,DEG")]
+        disturbance: Option<String>,
+        /// Standard deviation of a touch contact, mm (default 0.1).
+        #[arg(long, value_name = "MM")]
+        touch_noise: Option<f64>,
+        /// Leave out the timeline.
+        #[arg(long)]
+        no_timeline: bool,
+        /// How to print the result.
+        #[arg(long, value_enum, default_value_t = Format::Human)]
+        format: Format,
+    },
     /// Explain a diagnostic code, e.g. `labflow explain E0301`.
     Explain { code: String },
 }
@@ -83,8 +118,153 @@ pub fn main() -> i32 {
     match cli.command {
         Command::Check { files, format } => check(&files, format, style),
         Command::Plan { file, json, protocol, params, output } => plan(&file, json, protocol.as_deref(), &params, output.as_deref(), style),
+        Command::DryRun { file, protocol, params, seed, runs, strategy, faults, disturbance, touch_noise, no_timeline, format } => {
+            let request =
+                DryRunRequest { protocol, params, seed, runs, strategy, faults, disturbance, touch_noise, timeline: !no_timeline, format };
+            dry_run(&file, request, style)
+        }
         Command::Explain { code } => explain(&code),
     }
+}
+
+struct DryRunRequest {
+    protocol: Option<String>,
+    params: Vec<String>,
+    seed: u64,
+    runs: usize,
+    strategy: Option<String>,
+    faults: Vec<String>,
+    disturbance: Option<String>,
+    touch_noise: Option<f64>,
+    timeline: bool,
+    format: Format,
+}
+
+fn parse_params(params: &[String]) -> Result<Vec<(String, String)>, String> {
+    params
+        .iter()
+        .map(|p| {
+            p.split_once('=')
+                .map(|(n, v)| (n.trim().to_string(), v.trim().to_string()))
+                .ok_or_else(|| format!("--param takes NAME=VALUE, not `{p}`"))
+        })
+        .collect()
+}
+
+/// Checks, plans and dry-runs a file; exits 1 when the run stopped on an unhandled failure.
+fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 {
+    use labflow_interpreter::drivers::sim::Fault;
+    use labflow_interpreter::dryrun::{self, DryRunOptions};
+    use labflow_interpreter::plan::Rough;
+    let pairs = match parse_params(&request.params) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return EXIT_USAGE;
+        }
+    };
+    let mut options = DryRunOptions::default();
+    options.sim.seed = request.seed;
+    for spec in &request.faults {
+        match Fault::parse(spec) {
+            Ok(f) => options.sim.faults.push(f),
+            Err(e) => {
+                eprintln!("error: --fault {e}");
+                return EXIT_USAGE;
+            }
+        }
+    }
+    if let Some(d) = &request.disturbance {
+        let parts: Vec<Option<f64>> = d.split(',').map(|x| x.trim().parse::<f64>().ok().filter(|v| v.is_finite() && *v >= 0.0)).collect();
+        match parts.as_slice() {
+            [Some(mm), Some(deg)] => {
+                options.sim.disturbance_mm = *mm;
+                options.sim.disturbance_deg = *deg;
+            }
+            _ => {
+                eprintln!("error: --disturbance takes MM,DEG, e.g. 10,90");
+                return EXIT_USAGE;
+            }
+        }
+    }
+    if let Some(sigma) = request.touch_noise {
+        if !(sigma.is_finite() && sigma >= 0.0) {
+            eprintln!("error: --touch-noise takes a standard deviation in mm, not {sigma}");
+            return EXIT_USAGE;
+        }
+        options.sim.touch_sigma_mm = sigma;
+    }
+    if let Some(strategy) = &request.strategy {
+        options.exec.strategy = Some(match strategy.replace(' ', "").as_str() {
+            "vl" => (Some(Rough::Vl), false),
+            "cv" => (Some(Rough::Cv), false),
+            "cv+touch" => (Some(Rough::Cv), true),
+            "vl+touch" => (Some(Rough::Vl), true),
+            other => {
+                eprintln!("error: unknown strategy `{other}`; use vl, cv, cv+touch or vl+touch");
+                return EXIT_USAGE;
+            }
+        });
+    }
+    let checked = match check_file(file, &DiskFileSystem) {
+        Ok(checked) => checked,
+        Err(error) => {
+            eprintln!("error: cannot read {}: {error}", file.display());
+            return EXIT_USAGE;
+        }
+    };
+    {
+        let mut stderr = std::io::stderr().lock();
+        let _ = render::human(&checked.diagnostics, &checked.sources, style, &mut stderr);
+    }
+    if checked.errors() > 0 {
+        eprintln!("{}: {}; nothing was run", file.display(), render::summary(checked.errors(), checked.warnings()));
+        return EXIT_ERRORS;
+    }
+    let plan = match checked.plan(request.protocol.as_deref(), &pairs) {
+        Ok(plan) => plan,
+        Err(error) => {
+            eprintln!("error: {error}");
+            return EXIT_USAGE;
+        }
+    };
+    if request.runs == 0 {
+        eprintln!("error: --runs must be at least 1");
+        return EXIT_USAGE;
+    }
+    if request.runs == 1 {
+        let result = dryrun::dry_run(&plan, &options);
+        match request.format {
+            Format::Json => println!("{}", serde_json::to_string_pretty(&result).unwrap_or_default()),
+            Format::Human => print!("{}", crate::dry_run::render_run(&result, request.timeline)),
+        }
+        // A run that stopped on a failure is an error; placements out of tolerance are reported
+        // in the summary (Monte Carlo runs say how often that happens).
+        return if result.run.failure.is_none() { EXIT_OK } else { EXIT_ERRORS };
+    }
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let bar = (std::io::stderr().is_terminal() && request.format == Format::Human).then(|| {
+        let bar = indicatif::ProgressBar::new(request.runs as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs ({eta} left)")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    });
+    let progress = |done: usize| {
+        if let Some(bar) = &bar {
+            bar.set_position(done as u64);
+        }
+    };
+    let result = dryrun::monte_carlo(&plan, &options, request.runs, threads, &progress);
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    match request.format {
+        Format::Json => println!("{}", serde_json::to_string_pretty(&result).unwrap_or_default()),
+        Format::Human => print!("{}", crate::dry_run::render_monte_carlo(&result)),
+    }
+    EXIT_OK
 }
 
 fn check(files: &[PathBuf], format: Format, style: Style) -> i32 {
@@ -131,16 +311,13 @@ fn plan(
     output: Option<&std::path::Path>,
     style: Style,
 ) -> i32 {
-    let mut pairs = Vec::new();
-    for param in params {
-        match param.split_once('=') {
-            Some((name, value)) => pairs.push((name.trim().to_string(), value.trim().to_string())),
-            None => {
-                eprintln!("error: --param takes NAME=VALUE, not `{param}`");
-                return EXIT_USAGE;
-            }
+    let pairs = match parse_params(params) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return EXIT_USAGE;
         }
-    }
+    };
     let checked = match check_file(file, &DiskFileSystem) {
         Ok(checked) => checked,
         Err(error) => {

@@ -3,5 +3,6 @@
 //! in `labflow-interpreter`.
 
 pub mod cli;
+pub mod dry_run;
 pub mod plan_text;
 pub mod render;

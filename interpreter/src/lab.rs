@@ -676,10 +676,10 @@ impl LabBuilder<'_> {
             Some(path) => Eval { lab: &lab, names: &mut names, diagnostics: self.diagnostics }.frame(path)?,
             None => Frame::Marker(station.to_string()),
         };
-        if frame != Frame::Marker(station.to_string()) && frame != Frame::Inst(station.to_string()) {
+        if frame != Frame::Marker(station.to_string()) {
             self.error(
                 "E0301",
-                format!("touch points are given in the station's `marker` or `inst` frame, not in `{frame}`"),
+                format!("touch points are given in the station's marker frame (`touch in marker`), not in `{frame}`"),
                 sub.name.span,
                 "wrong frame",
             );

@@ -8,11 +8,12 @@
 
 pub mod check;
 pub mod codes;
+pub mod dryrun;
 pub mod eval;
+pub mod exec;
 pub mod frames;
 pub mod lab;
 pub mod loader;
-pub mod model;
 pub mod plan;
 pub mod schema;
 pub mod source;
@@ -28,6 +29,8 @@ use source::SourceMap;
 use std::path::Path;
 use symbols::{Reference, Symbols};
 
+pub use labflow_drivers as drivers;
+pub use labflow_drivers::model;
 pub use labflow_grammar as grammar;
 
 /// A program after checking: every diagnostic, and what the checker resolved.

@@ -1,6 +1,7 @@
-//! The lab as the checker resolved it: every device with its numbers in fixed units
-//! (millimetres, degrees, seconds, newtons, kilograms). It travels inside the [`crate::plan::Plan`],
-//! so that an executor needs nothing but the plan.
+//! The cell as the checker resolved it: every device with its numbers in fixed units
+//! (millimetres, degrees, seconds, newtons, kilograms). The interpreter builds it, the plan
+//! carries it, and the simulated lab builds its world from it; it lives here, beside the drivers,
+//! because it describes the hardware they act on.
 
 use serde::{Deserialize, Serialize};
 use std::fmt;

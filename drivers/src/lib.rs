@@ -1,0 +1,17 @@
+//! Driver traits, the geometry and vision math they need, the simulated lab, and (later) one
+//! module per real device family.
+//!
+//! The shape follows OpenRR's `arci`: one trait per kind of device ([`traits`]), typed errors
+//! ([`error`]), a limiter that wraps any arm ([`limiter`]), the simulated lab beside the traits
+//! ([`sim`]), and the cell model every part agrees on ([`model`]).
+
+pub mod devices;
+pub mod error;
+pub mod geometry;
+pub mod limiter;
+pub mod model;
+pub mod sim;
+pub mod traits;
+
+pub use devices::Devices;
+pub use error::{DriverError, LimitViolation};

@@ -1,0 +1,156 @@
+//! The safety limiter: wraps an arm (and its probe) and refuses any command outside the arm's
+//! envelope or limits before it reaches the wrapped driver.
+//!
+//! Every arm the executor can command goes through one ([`crate::devices::Devices::add_arm`] wraps
+//! it), so nothing unchecked is ever sent to a real robot.
+
+use crate::error::{DriverError, LimitViolation};
+use crate::model;
+use crate::traits::{Arm, Pose, TouchProbe};
+use async_trait::async_trait;
+use nalgebra::{Point3, Unit, Vector3};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+
+/// An arm's limits: a spherical shell around its base origin, a top speed, the longest probe move.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Limits {
+    pub arm: String,
+    /// mm
+    pub reach: f64,
+    pub min_reach: f64,
+    /// mm/s
+    pub max_speed: f64,
+    /// mm
+    pub max_probe_travel: f64,
+}
+
+/// Speed used when neither the cell nor the model gives a limit: a cautious collaborative speed.
+pub const DEFAULT_MAX_SPEED: f64 = 250.0;
+
+impl Limits {
+    pub fn from_model(arm: &model::Arm) -> Limits {
+        Limits {
+            arm: arm.name.clone(),
+            reach: arm.reach,
+            min_reach: arm.min_reach,
+            max_speed: arm.max_speed.unwrap_or(DEFAULT_MAX_SPEED),
+            max_probe_travel: 100.0,
+        }
+    }
+
+    /// Checks a target position (in the arm's base frame).
+    pub fn check_position(&self, position: &Point3<f64>) -> Result<(), LimitViolation> {
+        if !position.coords.iter().all(|c| c.is_finite()) {
+            return Err(LimitViolation::NotFinite { arm: self.arm.clone() });
+        }
+        let distance = position.coords.norm();
+        if distance > self.reach {
+            return Err(LimitViolation::OutOfReach { arm: self.arm.clone(), distance, reach: self.reach });
+        }
+        if distance < self.min_reach {
+            return Err(LimitViolation::TooClose { arm: self.arm.clone(), distance, min_reach: self.min_reach });
+        }
+        Ok(())
+    }
+
+    pub fn check_pose(&self, pose: &Pose) -> Result<(), LimitViolation> {
+        let q = pose.rotation.quaternion();
+        if ![q.w, q.i, q.j, q.k].iter().all(|c| c.is_finite()) {
+            return Err(LimitViolation::NotFinite { arm: self.arm.clone() });
+        }
+        self.check_position(&Point3::from(pose.translation.vector))
+    }
+
+    pub fn check_speed(&self, speed: f64) -> Result<(), LimitViolation> {
+        if !(speed.is_finite() && speed > 0.0) {
+            return Err(LimitViolation::BadSpeed { arm: self.arm.clone(), speed });
+        }
+        if speed > self.max_speed {
+            return Err(LimitViolation::TooFast { arm: self.arm.clone(), speed, limit: self.max_speed });
+        }
+        Ok(())
+    }
+}
+
+/// An arm (or probe) behind its limits.
+pub struct Limited<T: ?Sized> {
+    inner: Arc<T>,
+    limits: Limits,
+    refused: AtomicUsize,
+}
+
+impl<T: ?Sized> Limited<T> {
+    pub fn new(inner: Arc<T>, limits: Limits) -> Limited<T> {
+        Limited { inner, limits, refused: AtomicUsize::new(0) }
+    }
+
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// How many commands were refused.
+    pub fn refused(&self) -> usize {
+        self.refused.load(Ordering::Relaxed)
+    }
+
+    fn refuse(&self, violation: LimitViolation) -> DriverError {
+        self.refused.fetch_add(1, Ordering::Relaxed);
+        DriverError::Limit(violation)
+    }
+}
+
+#[async_trait]
+impl<T: Arm + ?Sized> Arm for Limited<T> {
+    async fn move_to(&self, target: &Pose, speed: f64) -> Result<(), DriverError> {
+        self.limits.check_pose(target).map_err(|v| self.refuse(v))?;
+        self.limits.check_speed(speed).map_err(|v| self.refuse(v))?;
+        self.inner.move_to(target, speed).await
+    }
+
+    async fn move_joints(&self, joints: &[f64], speed_fraction: f64) -> Result<(), DriverError> {
+        if !(speed_fraction.is_finite() && speed_fraction > 0.0 && speed_fraction <= 1.0) {
+            return Err(self.refuse(LimitViolation::BadSpeed { arm: self.limits.arm.clone(), speed: speed_fraction }));
+        }
+        if !joints.iter().all(|j| j.is_finite()) {
+            return Err(self.refuse(LimitViolation::NotFinite { arm: self.limits.arm.clone() }));
+        }
+        self.inner.move_joints(joints, speed_fraction).await
+    }
+
+    async fn current_pose(&self) -> Result<Pose, DriverError> {
+        self.inner.current_pose().await
+    }
+
+    async fn set_digital_output(&self, index: u32, on: bool) -> Result<(), DriverError> {
+        self.inner.set_digital_output(index, on).await
+    }
+
+    async fn stop(&self) -> Result<(), DriverError> {
+        self.inner.stop().await
+    }
+}
+
+#[async_trait]
+impl<T: TouchProbe + ?Sized> TouchProbe for Limited<T> {
+    async fn guarded_move(
+        &self,
+        start: &Point3<f64>,
+        direction: &Unit<Vector3<f64>>,
+        travel: f64,
+        speed: f64,
+    ) -> Result<Point3<f64>, DriverError> {
+        if !(travel.is_finite() && travel > 0.0 && travel <= self.limits.max_probe_travel) {
+            return Err(self.refuse(LimitViolation::BadTravel {
+                arm: self.limits.arm.clone(),
+                travel,
+                limit: self.limits.max_probe_travel,
+            }));
+        }
+        self.limits.check_speed(speed).map_err(|v| self.refuse(v))?;
+        self.limits.check_position(start).map_err(|v| self.refuse(v))?;
+        let end = start + direction.into_inner() * travel;
+        self.limits.check_position(&end).map_err(|v| self.refuse(v))?;
+        self.inner.guarded_move(start, direction, travel, speed).await
+    }
+}

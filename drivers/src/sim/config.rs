@@ -1,0 +1,165 @@
+//! How the simulated lab deviates from its drawing: noise models and injected faults.
+
+use serde::{Deserialize, Serialize};
+
+/// Noise and disturbance figures. The defaults are the ones the reference studies report.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SimConfig {
+    pub seed: u64,
+    /// How far each instrument stands from its nominal pose: uniform in ±`disturbance_mm` along x
+    /// and y, and ±`disturbance_deg` about z. Drawn once per run.
+    pub disturbance_mm: f64,
+    pub disturbance_deg: f64,
+    /// The base's error on arrival at a waypoint (SLAM navigation): ±mm in x and y, ±deg in heading.
+    pub waypoint_mm: f64,
+    pub waypoint_deg: f64,
+    /// The base's error after docking on a VL marker.
+    pub docking_mm: f64,
+    pub docking_deg: f64,
+    /// The error of a marker pose from the camera: ±mm per axis, ±deg per axis.
+    pub marker_mm: f64,
+    pub marker_deg: f64,
+    /// Standard deviation of a touch contact, mm.
+    pub touch_sigma_mm: f64,
+    /// Standard deviation of where an arm ends up, mm (repeatability).
+    pub arm_sigma_mm: f64,
+    /// Standard deviation of a QR corner, pixels.
+    pub qr_pixel_sigma: f64,
+    /// The hand-held scanner: standard deviation of a marker-based pose, mm, and the share of
+    /// frames that are gross outliers (30 mm off).
+    pub scanner_sigma_mm: f64,
+    pub scanner_outliers: f64,
+    /// How far each landmark marker truly stands from its declared pose: ±mm in x and y.
+    pub landmark_mm: f64,
+    /// How long the base drives between stations, s.
+    pub navigation_s: f64,
+    /// How long docking on a VL marker takes, s.
+    pub docking_s: f64,
+    /// Labelled parts on each zone at the start.
+    pub qr_items: usize,
+    /// Where the person puts the scanner: this many targets, visited in turn.
+    pub scanner_targets: usize,
+    pub faults: Vec<Fault>,
+}
+
+impl Default for SimConfig {
+    fn default() -> SimConfig {
+        SimConfig {
+            seed: 1,
+            disturbance_mm: 10.0,
+            disturbance_deg: 5.0,
+            waypoint_mm: 50.0,
+            waypoint_deg: 2.0,
+            docking_mm: 10.0,
+            docking_deg: 0.5,
+            marker_mm: 4.0,
+            marker_deg: 1.0,
+            touch_sigma_mm: 0.1,
+            arm_sigma_mm: 0.05,
+            qr_pixel_sigma: 0.5,
+            scanner_sigma_mm: 1.8,
+            scanner_outliers: 0.05,
+            landmark_mm: 5.0,
+            navigation_s: 30.0,
+            docking_s: 15.0,
+            qr_items: 22,
+            scanner_targets: 24,
+            faults: Vec::new(),
+        }
+    }
+}
+
+/// A failure the simulator injects.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Fault {
+    pub kind: FaultKind,
+    pub when: FaultWhen,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    MarkerNotSeen,
+    NoContact,
+    QrUnreadable,
+    GraspLost,
+    InstrumentError,
+    Disconnect,
+}
+
+impl FaultKind {
+    pub const ALL: [FaultKind; 6] = [
+        FaultKind::MarkerNotSeen,
+        FaultKind::NoContact,
+        FaultKind::QrUnreadable,
+        FaultKind::GraspLost,
+        FaultKind::InstrumentError,
+        FaultKind::Disconnect,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultKind::MarkerNotSeen => "marker-not-seen",
+            FaultKind::NoContact => "no-contact",
+            FaultKind::QrUnreadable => "qr-unreadable",
+            FaultKind::GraspLost => "grasp-lost",
+            FaultKind::InstrumentError => "instrument-error",
+            FaultKind::Disconnect => "disconnect",
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultWhen {
+    /// Each time the operation runs, with this probability.
+    Probability(f64),
+    /// The first time the operation runs once the plan step with this id has started.
+    Step(u32),
+    /// The n-th time the operation runs (1 is the first).
+    Occurrence(usize),
+}
+
+impl Fault {
+    /// Reads `KIND@p=0.1`, `KIND@step=12` or `KIND@n=3`, e.g. `grasp-lost@p=0.05`.
+    pub fn parse(text: &str) -> Result<Fault, String> {
+        let (kind, when) = text.split_once('@').ok_or_else(|| format!("`{text}`: write KIND@p=P, KIND@step=N or KIND@n=N"))?;
+        let kind = FaultKind::ALL.into_iter().find(|k| k.name() == kind).ok_or_else(|| {
+            let names: Vec<&str> = FaultKind::ALL.iter().map(|k| k.name()).collect();
+            format!("unknown fault `{kind}`; the faults are {}", names.join(", "))
+        })?;
+        let (key, value) = when.split_once('=').ok_or_else(|| format!("`{when}`: write p=P, step=N or n=N"))?;
+        let when = match key {
+            "p" => {
+                let p: f64 = value.parse().map_err(|_| format!("`{value}` is not a probability"))?;
+                if !(0.0..=1.0).contains(&p) {
+                    return Err(format!("a probability is between 0 and 1, not {p}"));
+                }
+                FaultWhen::Probability(p)
+            }
+            "step" => FaultWhen::Step(value.parse().map_err(|_| format!("`{value}` is not a step number"))?),
+            "n" => match value.parse::<usize>() {
+                Ok(n) if n >= 1 => FaultWhen::Occurrence(n),
+                _ => return Err(format!("`{value}`: n counts from 1")),
+            },
+            other => return Err(format!("`{other}`: write p=P, step=N or n=N")),
+        };
+        Ok(Fault { kind, when })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn faults_parse_from_flags() {
+        assert_eq!(Fault::parse("grasp-lost@p=0.05"), Ok(Fault { kind: FaultKind::GraspLost, when: FaultWhen::Probability(0.05) }));
+        assert_eq!(Fault::parse("marker-not-seen@step=12"), Ok(Fault { kind: FaultKind::MarkerNotSeen, when: FaultWhen::Step(12) }));
+        assert_eq!(Fault::parse("disconnect@n=3"), Ok(Fault { kind: FaultKind::Disconnect, when: FaultWhen::Occurrence(3) }));
+        assert!(Fault::parse("grasp@p=0.1").is_err());
+        assert!(Fault::parse("grasp-lost@p=2").is_err());
+        assert!(Fault::parse("grasp-lost").is_err());
+        assert!(Fault::parse("grasp-lost@n=0").is_err());
+    }
+}

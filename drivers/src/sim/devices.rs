@@ -1,0 +1,541 @@
+//! The simulated devices: each implements its driver trait against the shared [`World`], and
+//! takes the time its real counterpart would (in tokio time, which a dry-run pauses).
+
+use super::config::FaultKind;
+use super::world::{Held, Pick, Sorted, World};
+use crate::error::DriverError;
+use crate::model::{Frame, Gripper as GripperModel};
+use crate::traits::{Arm, Gripper, Instrument, MarkerDetection, MobileBase, Pose, QrDetection, TouchProbe, Trigger, Vision};
+use async_trait::async_trait;
+use nalgebra::{Isometry3, Matrix3, Point2, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+pub type Shared = Arc<Mutex<World>>;
+
+fn lock(world: &Shared) -> MutexGuard<'_, World> {
+    // A poisoned lock means a simulated device panicked; the world is still consistent enough to
+    // report from, so carry on with it.
+    world.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+async fn take(seconds: f64) {
+    if seconds > 0.0 && seconds.is_finite() {
+        tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    }
+}
+
+fn disconnected(device: &str) -> DriverError {
+    DriverError::Unreachable { device: device.to_string(), reason: "the connection dropped (simulated)".to_string() }
+}
+
+/// Pixels per millimetre of the simulated QR camera at its observation pose.
+pub const QR_PIXELS_PER_MM: f64 = 4.8;
+const IMAGE_WIDTH: f64 = 1920.0;
+const IMAGE_HEIGHT: f64 = 1080.0;
+
+/// The simulated camera's homography for a zone: undistorted pixel → zone frame (mm).
+pub fn zone_homography(observe_x: f64, observe_y: f64) -> Matrix3<f64> {
+    let k = QR_PIXELS_PER_MM;
+    Matrix3::new(0.0, 1.0 / k, observe_x - IMAGE_HEIGHT / 2.0 / k, 1.0 / k, 0.0, observe_y - IMAGE_WIDTH / 2.0 / k, 0.0, 0.0, 1.0)
+}
+
+fn zone_to_pixel(x: f64, y: f64, observe_x: f64, observe_y: f64) -> Point2<f64> {
+    let k = QR_PIXELS_PER_MM;
+    Point2::new(IMAGE_WIDTH / 2.0 + (y - observe_y) * k, IMAGE_HEIGHT / 2.0 + (x - observe_x) * k)
+}
+
+// --- arm ----------------------------------------------------------------------------------------
+
+pub struct SimArm {
+    pub name: String,
+    pub world: Shared,
+}
+
+/// Time for a move: distance at speed, or the rotation at 90°/s, whichever is longer, plus a
+/// settling time.
+fn move_seconds(from: &Pose, to: &Pose, speed: f64) -> f64 {
+    let distance = (to.translation.vector - from.translation.vector).norm();
+    let angle = from.rotation.angle_to(&to.rotation).to_degrees();
+    (distance / speed.max(1e-6)).max(angle / 90.0) + 0.2
+}
+
+#[async_trait]
+impl Arm for SimArm {
+    async fn move_to(&self, target: &Pose, speed: f64) -> Result<(), DriverError> {
+        let seconds = {
+            let mut world = lock(&self.world);
+            if world.fault(FaultKind::Disconnect) {
+                return Err(disconnected(&self.name));
+            }
+            let holding = world.arms.get(&self.name).and_then(|a| a.holding.clone());
+            if holding.is_some() && world.fault(FaultKind::GraspLost) {
+                if let Some(state) = world.arms.get_mut(&self.name) {
+                    state.holding = None;
+                }
+                return Err(DriverError::GraspLost);
+            }
+            let sigma = world.config.arm_sigma_mm;
+            let noise = world.normal_vector(sigma);
+            let Some(state) = world.arms.get_mut(&self.name) else { return Err(disconnected(&self.name)) };
+            let seconds = move_seconds(&state.pose, target, speed);
+            state.pose = Isometry3::from_parts(Translation3::from(target.translation.vector + noise), target.rotation);
+            seconds
+        };
+        take(seconds).await;
+        Ok(())
+    }
+
+    async fn move_joints(&self, joints: &[f64], speed_fraction: f64) -> Result<(), DriverError> {
+        // Joint moves are timed as a swing of the largest joint at 180°/s full speed; the sim keeps
+        // no joint model, so the tool pose stays where it was.
+        let largest = joints.iter().fold(0.0f64, |m, j| m.max(j.abs()));
+        take(largest.to_degrees() / (180.0 * speed_fraction.max(1e-3)) + 0.2).await;
+        Ok(())
+    }
+
+    async fn current_pose(&self) -> Result<Pose, DriverError> {
+        let world = lock(&self.world);
+        world.arms.get(&self.name).map(|a| a.pose).ok_or_else(|| disconnected(&self.name))
+    }
+
+    async fn set_digital_output(&self, index: u32, on: bool) -> Result<(), DriverError> {
+        let mut world = lock(&self.world);
+        if let Some(state) = world.arms.get_mut(&self.name) {
+            state.outputs.insert(index, on);
+        }
+        Ok(())
+    }
+
+    async fn stop(&self) -> Result<(), DriverError> {
+        Ok(())
+    }
+}
+
+// --- gripper ------------------------------------------------------------------------------------
+
+pub struct SimGripper {
+    pub arm: String,
+    pub world: Shared,
+}
+
+#[async_trait]
+impl Gripper for SimGripper {
+    async fn grip(&self) -> Result<(), DriverError> {
+        take(0.5).await;
+        let mut world = lock(&self.world);
+        if world.fault(FaultKind::GraspLost) {
+            return Err(DriverError::GraspFailed);
+        }
+        let Some(state) = world.arms.get(&self.arm) else { return Err(disconnected(&self.arm)) };
+        if state.holding.is_some() {
+            return Ok(());
+        }
+        let tool = state.pose;
+        let world_from_tool = world.world_from_arm_base(&self.arm) * tool;
+        let vacuum = matches!(world.lab.arm(&self.arm).and_then(|a| a.gripper.clone()), Some(GripperModel::Vacuum { .. }));
+        let open = match world.lab.arm(&self.arm).and_then(|a| a.gripper.clone()) {
+            Some(GripperModel::Fingers { open, .. }) => open,
+            _ => 0.0,
+        };
+        // A part on a zone (zones are in this arm's base frame).
+        let zones: Vec<(String, Frame)> = world.lab.zones.iter().map(|z| (z.name.clone(), z.frame.clone())).collect();
+        for (zone, frame) in zones {
+            if frame != Frame::ArmBase(self.arm.clone()) {
+                continue;
+            }
+            let Some(parts) = world.parts.get(&zone) else { continue };
+            let nearest = parts
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (i, (p.x - tool.translation.x).hypot(p.y - tool.translation.y)))
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((index, error)) = nearest {
+                if error <= 5.0 {
+                    let part = world.parts.get_mut(&zone).map(|p| p.remove(index));
+                    if let Some(part) = part {
+                        world.report.picks.push(Pick { what: part.label.clone(), error, held: true });
+                        if let Some(state) = world.arms.get_mut(&self.arm) {
+                            state.holding = Some(Held::Part { label: part.label });
+                        }
+                        return Ok(());
+                    }
+                }
+                if error <= 30.0 {
+                    world.report.picks.push(Pick { what: "a part".to_string(), error, held: false });
+                    return Err(DriverError::GraspFailed);
+                }
+            }
+        }
+        // An object where the scanner pointed: the fingers close on it if it is between them.
+        let target = world
+            .targets
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| world.scanner_at == Some(*i) || !world.taken.get(*i).copied().unwrap_or(true))
+            .map(|(i, t)| (i, (t.coords - world_from_tool.translation.vector).xy().norm()))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((index, error)) = target {
+            let tolerance = if vacuum { 5.0 } else { (open / 2.0 - 20.0).max(5.0) };
+            if error <= 60.0 {
+                let held = error <= tolerance;
+                world.report.picks.push(Pick { what: format!("target {}", index + 1), error, held });
+                if !held {
+                    return Err(DriverError::GraspFailed);
+                }
+                if let Some(taken) = world.taken.get_mut(index) {
+                    *taken = true;
+                }
+                if let Some(state) = world.arms.get_mut(&self.arm) {
+                    state.holding = Some(Held::Object { target: index });
+                }
+                return Ok(());
+            }
+        }
+        // Labware: at a storage or a station's handover, the plate is taken as found.
+        if let Some(state) = world.arms.get_mut(&self.arm) {
+            state.holding = Some(Held::Plate);
+        }
+        Ok(())
+    }
+
+    async fn release(&self) -> Result<(), DriverError> {
+        take(0.5).await;
+        let mut world = lock(&self.world);
+        let Some(held) = world.arms.get(&self.arm).and_then(|a| a.holding.clone()) else { return Ok(()) };
+        match held {
+            Held::Plate => world.judge_release(&self.arm),
+            Held::Part { label } => {
+                let tool = world.arms.get(&self.arm).map(|a| a.pose.translation.vector).unwrap_or_default();
+                let nearest = world
+                    .lab
+                    .bins
+                    .iter()
+                    .flat_map(|b| b.entries.iter())
+                    .map(|(bin, pose)| (bin.clone(), (Vector3::new(pose.x, pose.y, pose.z) - tool).norm()))
+                    .min_by(|a, b| a.1.total_cmp(&b.1));
+                if let Some((bin, distance)) = nearest {
+                    if distance < 50.0 {
+                        let correct = bin == label;
+                        world.report.sorted.push(Sorted { label, bin, correct });
+                    }
+                }
+            }
+            Held::Object { .. } => {}
+        }
+        if let Some(state) = world.arms.get_mut(&self.arm) {
+            state.holding = None;
+        }
+        Ok(())
+    }
+
+    async fn holding(&self) -> Result<bool, DriverError> {
+        Ok(lock(&self.world).arms.get(&self.arm).is_some_and(|a| a.holding.is_some()))
+    }
+}
+
+// --- touch probe --------------------------------------------------------------------------------
+
+pub struct SimProbe {
+    pub arm: String,
+    /// Tip radius, mm.
+    pub tip_radius: f64,
+    pub world: Shared,
+}
+
+#[async_trait]
+impl TouchProbe for SimProbe {
+    async fn guarded_move(
+        &self,
+        start: &Point3<f64>,
+        direction: &Unit<Vector3<f64>>,
+        travel: f64,
+        speed: f64,
+    ) -> Result<Point3<f64>, DriverError> {
+        let (result, seconds) = {
+            let mut world = lock(&self.world);
+            let base = world.world_from_arm_base(&self.arm);
+            let start_w = base * start;
+            let dir_w = base.rotation * direction.into_inner();
+            // The faces of the nearest instrument the base is docked at.
+            let mut best: Option<(f64, Point3<f64>)> = None;
+            let stations: Vec<crate::model::Station> = world.lab.stations.clone();
+            for station in &stations {
+                let (Some(world_from_marker), Some(layout)) = (world.world_from_marker(&station.name), super::world::touch_layout(station))
+                else {
+                    continue;
+                };
+                if (world_from_marker.translation.vector - start_w.coords).norm() > 400.0 {
+                    continue;
+                }
+                let normals = layout.nominal_normals();
+                for (face, points) in layout.faces().iter().enumerate() {
+                    let Some(on_face) = points.first() else { continue };
+                    let n = world_from_marker.rotation * normals[face].into_inner();
+                    let p0 = world_from_marker * on_face;
+                    let approach = dir_w.dot(&n);
+                    if approach > -1e-6 {
+                        continue;
+                    }
+                    // The tip centre stops one radius before the face.
+                    let s = ((p0 - start_w).dot(&n) + self.tip_radius) / approach;
+                    if s >= 0.0 && s <= travel && best.as_ref().is_none_or(|b| s < b.0) {
+                        best = Some((s, start_w + dir_w * s));
+                    }
+                }
+            }
+            match best {
+                Some((s, contact)) if !world.fault(FaultKind::NoContact) => {
+                    let sigma = world.config.touch_sigma_mm;
+                    let noisy = contact + world.normal_vector(sigma);
+                    (Ok(base.inverse() * noisy), s / speed.max(1e-6) + 1.0)
+                }
+                _ => (Err(DriverError::NoContact { travel }), travel / speed.max(1e-6) + 1.0),
+            }
+        };
+        take(seconds).await;
+        result
+    }
+}
+
+// --- vision -------------------------------------------------------------------------------------
+
+pub struct SimVision {
+    pub camera: String,
+    pub world: Shared,
+}
+
+impl SimVision {
+    /// Where the camera is in the world now.
+    fn world_from_camera(world: &World, camera: &str) -> Option<Isometry3<f64>> {
+        let model = world.lab.camera(camera)?;
+        if let Some(Frame::ArmTool(arm)) = &model.on {
+            let tool = world.arms.get(arm)?.pose;
+            let mount = model.mount.as_ref().map(|m| m.isometry()).unwrap_or_else(Isometry3::identity);
+            return Some(world.world_from_arm_base(arm) * tool * mount);
+        }
+        if let Some(scanner) = world.lab.scanners.iter().find(|s| s.camera == camera) {
+            let target = world.targets.get(world.scanner_at?)?;
+            let camera_from_tip = scanner.tip.as_ref().map(|t| t.isometry()).unwrap_or_else(Isometry3::identity);
+            // The person holds the scanner tip on the target, camera looking down.
+            let world_from_tip =
+                Isometry3::from_parts(Translation3::from(target.coords), UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0));
+            return Some(world_from_tip * camera_from_tip.inverse());
+        }
+        if let (Some(on), Some(mount)) = (&model.on, &model.mount) {
+            if *on == Frame::World {
+                return Some(mount.isometry());
+            }
+        }
+        None
+    }
+}
+
+#[async_trait]
+impl Vision for SimVision {
+    async fn detect_markers(&self, dictionary: &str, size: f64) -> Result<Vec<MarkerDetection>, DriverError> {
+        take(1.0 / 30.0).await;
+        let mut world = lock(&self.world);
+        if world.fault(FaultKind::MarkerNotSeen) {
+            return Ok(Vec::new());
+        }
+        let Some(world_from_camera) = SimVision::world_from_camera(&world, &self.camera) else { return Ok(Vec::new()) };
+        let mut seen: Vec<(u32, Isometry3<f64>, bool)> = Vec::new();
+        for station in world.lab.stations.clone() {
+            let Some(marker) = &station.marker else { continue };
+            if marker.dict != dictionary || (marker.size - size).abs() > 1e-6 {
+                continue;
+            }
+            if let Some(world_from_marker) = world.world_from_marker(&station.name) {
+                seen.push((marker.id, world_from_marker, false));
+            }
+        }
+        let scanner_camera = world.lab.scanners.iter().any(|s| s.camera == self.camera);
+        for set in world.lab.markers.clone() {
+            if set.dict != dictionary || (set.size - size).abs() > 1e-6 {
+                continue;
+            }
+            for (id, _) in &set.markers {
+                if let Some(truth) = world.world_from_landmark(&set.name, *id) {
+                    seen.push((*id, truth, scanner_camera));
+                }
+            }
+        }
+        let mut detections = Vec::new();
+        for (id, world_from_marker, hand_held) in seen {
+            let camera_from_marker = world_from_camera.inverse() * world_from_marker;
+            let distance = camera_from_marker.translation.vector.norm();
+            // In front of the camera and within 1.5 m.
+            if camera_from_marker.translation.z <= 0.0 || distance > 1500.0 {
+                continue;
+            }
+            let noise = if hand_held {
+                let (sigma, outliers) = (world.config.scanner_sigma_mm, world.config.scanner_outliers);
+                let scale = if world.chance(outliers) { 30.0 / sigma.max(1e-6) } else { 1.0 };
+                let t = world.normal_vector(sigma * scale);
+                Isometry3::from_parts(Translation3::from(t), UnitQuaternion::identity())
+            } else {
+                let (mm, deg) = (world.config.marker_mm, world.config.marker_deg);
+                world.jitter(mm, deg)
+            };
+            detections.push(MarkerDetection { id, camera_from_marker: camera_from_marker * noise, reprojection_error: 0.3 });
+        }
+        Ok(detections)
+    }
+
+    async fn detect_qr(&self) -> Result<Vec<QrDetection>, DriverError> {
+        take(0.1).await;
+        let mut world = lock(&self.world);
+        if world.fault(FaultKind::QrUnreadable) {
+            return Err(DriverError::QrUnreadable);
+        }
+        let Some(zone) = world.lab.zones.iter().find(|z| z.camera == self.camera).cloned() else { return Ok(Vec::new()) };
+        // The camera sees the zone only from its observation pose.
+        let Some(Frame::ArmTool(arm)) = world.lab.camera(&self.camera).and_then(|c| c.on.clone()) else { return Ok(Vec::new()) };
+        let at = world.arms.get(&arm).map(|a| a.pose.translation.vector).unwrap_or_default();
+        if (at - Vector3::new(zone.observe.x, zone.observe.y, zone.observe.z)).norm() > 5.0 {
+            return Ok(Vec::new());
+        }
+        let parts = world.parts.get(&zone.name).cloned().unwrap_or_default();
+        let sigma = world.config.qr_pixel_sigma;
+        let half = 10.0 * QR_PIXELS_PER_MM;
+        let mut detections = Vec::new();
+        for part in parts {
+            let centre = zone_to_pixel(part.x, part.y, zone.observe.x, zone.observe.y);
+            if !(0.0..IMAGE_WIDTH).contains(&centre.x) || !(0.0..IMAGE_HEIGHT).contains(&centre.y) {
+                continue;
+            }
+            let (s, c) = part.angle.sin_cos();
+            let mut corners = [Point2::origin(); 4];
+            for (i, (dx, dy)) in [(-half, -half), (half, -half), (half, half), (-half, half)].iter().enumerate() {
+                let noise = (world.normal(sigma), world.normal(sigma));
+                corners[i] = Point2::new(centre.x + c * dx - s * dy + noise.0, centre.y + s * dx + c * dy + noise.1);
+            }
+            let centroid = Point2::from(corners.iter().fold(Vector3::zeros().xy(), |acc, p| acc + p.coords) / 4.0);
+            detections.push(QrDetection { text: part.label.clone(), corners, centroid });
+        }
+        Ok(detections)
+    }
+}
+
+// --- base, instruments, triggers ----------------------------------------------------------------
+
+pub struct SimBase {
+    pub name: String,
+    pub world: Shared,
+}
+
+#[async_trait]
+impl MobileBase for SimBase {
+    async fn navigate(&self, waypoint: &str) -> Result<(), DriverError> {
+        let seconds = {
+            let mut world = lock(&self.world);
+            if world.fault(FaultKind::Disconnect) {
+                return Err(disconnected(&self.name));
+            }
+            let station = world.lab.stations.iter().find(|s| s.dock.as_deref() == Some(waypoint)).map(|s| s.name.clone());
+            if station.is_none() {
+                return Err(DriverError::Navigation { waypoint: waypoint.to_string(), reason: "no such waypoint on the map".to_string() });
+            }
+            if world.base_at == station {
+                return Ok(());
+            }
+            world.arrive(station);
+            world.config.navigation_s
+        };
+        take(seconds).await;
+        Ok(())
+    }
+
+    async fn dock(&self, marker: u32) -> Result<(), DriverError> {
+        let seconds = {
+            let mut world = lock(&self.world);
+            let here = world.base_at.clone().and_then(|s| world.lab.station(&s).and_then(|s| s.vl_marker));
+            if here != Some(marker) {
+                return Err(DriverError::Docking { marker });
+            }
+            world.dock();
+            world.config.docking_s
+        };
+        take(seconds).await;
+        Ok(())
+    }
+
+    async fn current_pose(&self) -> Result<(f64, f64, f64), DriverError> {
+        Ok((0.0, 0.0, 0.0))
+    }
+
+    async fn stop(&self) -> Result<(), DriverError> {
+        Ok(())
+    }
+}
+
+pub struct SimInstrument {
+    pub station: String,
+    pub world: Shared,
+}
+
+#[async_trait]
+impl Instrument for SimInstrument {
+    async fn action(&self, name: &str) -> Result<(), DriverError> {
+        let seconds = {
+            let mut world = lock(&self.world);
+            if world.fault(FaultKind::Disconnect) {
+                return Err(disconnected(&self.station));
+            }
+            if world.fault(FaultKind::InstrumentError) {
+                return Err(DriverError::Instrument { instrument: self.station.clone(), message: format!("`{name}` failed (simulated)") });
+            }
+            let Some(action) = world.lab.station(&self.station).and_then(|s| s.action(name)).map(|a| a.duration) else {
+                return Err(DriverError::Unsupported { device: self.station.clone(), what: format!("the action `{name}`") });
+            };
+            action
+        };
+        take(seconds).await;
+        Ok(())
+    }
+
+    async fn stop(&self) -> Result<(), DriverError> {
+        Ok(())
+    }
+}
+
+/// A person who puts the scanner on the next target and presses its button.
+pub struct SimScannerButton {
+    pub world: Shared,
+}
+
+#[async_trait]
+impl Trigger for SimScannerButton {
+    async fn wait(&self) -> Result<(), DriverError> {
+        let seconds = {
+            let mut world = lock(&self.world);
+            if world.targets.is_empty() {
+                return Err(DriverError::Unsupported { device: "scanner".to_string(), what: "targets".to_string() });
+            }
+            let next = world.taken.iter().position(|t| !*t).unwrap_or_else(|| {
+                // Every target was picked: the person starts over.
+                world.taken.iter_mut().for_each(|t| *t = false);
+                0
+            });
+            world.scanner_at = Some(next);
+            3.0 + world.uniform(2.5) + 2.5
+        };
+        take(seconds).await;
+        Ok(())
+    }
+}
+
+/// A push button pressed a few seconds after it is waited on.
+pub struct SimButton {
+    pub world: Shared,
+}
+
+#[async_trait]
+impl Trigger for SimButton {
+    async fn wait(&self) -> Result<(), DriverError> {
+        let seconds = 2.0 + lock(&self.world).uniform(4.0).abs();
+        take(seconds).await;
+        Ok(())
+    }
+}

@@ -1,0 +1,73 @@
+//! The simulated lab: every device of a [`Lab`] backed by one world model, for dry-runs.
+//!
+//! The world is the lab's drawing plus the configured disturbances (instruments off their nominal
+//! poses, base and marker noise, touch noise) and injected faults. Devices take the time their
+//! real counterparts would, in tokio time: under a paused clock a dry-run of an hour costs
+//! milliseconds.
+
+pub mod config;
+pub mod devices;
+pub mod world;
+
+pub use config::{Fault, FaultKind, FaultWhen, SimConfig};
+pub use world::{Pick, Placement, SimReport, Sorted};
+
+use crate::devices::Devices;
+use crate::limiter::Limits;
+use crate::model::{Lab, Tool};
+use devices::*;
+use std::sync::atomic::AtomicU32;
+use std::sync::{Arc, Mutex};
+
+/// A simulated cell: its devices, and the world they act on.
+pub struct SimLab {
+    pub devices: Devices,
+    pub world: Shared,
+    /// The executor stores the id of the step it started last here (step-triggered faults).
+    pub step_started: Arc<AtomicU32>,
+}
+
+impl SimLab {
+    pub fn new(lab: &Lab, config: SimConfig) -> SimLab {
+        let step_started = Arc::new(AtomicU32::new(0));
+        let world: Shared = Arc::new(Mutex::new(world::World::new(lab, config, step_started.clone())));
+        let mut devices = Devices::new();
+        for arm in &lab.arms {
+            let limits = Limits::from_model(arm);
+            devices.add_arm(&arm.name, Arc::new(SimArm { name: arm.name.clone(), world: world.clone() }), limits.clone());
+            if arm.gripper.is_some() {
+                devices.grippers.insert(arm.name.clone(), Arc::new(SimGripper { arm: arm.name.clone(), world: world.clone() }));
+            }
+            if let Some(Tool::Probe { tip, .. }) = &arm.tool {
+                let probe = SimProbe { arm: arm.name.clone(), tip_radius: tip / 2.0, world: world.clone() };
+                devices.add_probe(&arm.name, Arc::new(probe), limits);
+            }
+        }
+        for camera in &lab.cameras {
+            devices.vision.insert(camera.name.clone(), Arc::new(SimVision { camera: camera.name.clone(), world: world.clone() }));
+        }
+        for base in &lab.bases {
+            devices.bases.insert(base.name.clone(), Arc::new(SimBase { name: base.name.clone(), world: world.clone() }));
+        }
+        for station in &lab.stations {
+            devices
+                .instruments
+                .insert(station.name.clone(), Arc::new(SimInstrument { station: station.name.clone(), world: world.clone() }));
+        }
+        for zone in &lab.zones {
+            devices.homographies.insert(zone.name.clone(), zone_homography(zone.observe.x, zone.observe.y));
+        }
+        for scanner in &lab.scanners {
+            devices.triggers.insert(scanner.name.clone(), Arc::new(SimScannerButton { world: world.clone() }));
+        }
+        for button in &lab.buttons {
+            devices.triggers.insert(button.name.clone(), Arc::new(SimButton { world: world.clone() }));
+        }
+        SimLab { devices, world, step_started }
+    }
+
+    /// What happened in the world: placements, picks, sorted parts, faults.
+    pub fn report(&self) -> SimReport {
+        self.world.lock().unwrap_or_else(|p| p.into_inner()).finish()
+    }
+}

@@ -1,0 +1,359 @@
+//! The simulated world: where everything truly is, which differs from the drawing by the
+//! configured disturbances, and what happened to it (the report).
+
+use super::config::{FaultKind, FaultWhen, SimConfig};
+use crate::geometry::touch::TouchLayout;
+use crate::model::{Lab, Station};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::Serialize;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::Arc;
+
+/// A placement at a station's handover, judged against the station's tolerance.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Placement {
+    pub station: String,
+    /// mm
+    pub position_error: f64,
+    /// deg
+    pub angle_error: f64,
+    pub within_tolerance: bool,
+}
+
+/// A pick at a place found by vision (a QR part, a scanned target).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Pick {
+    pub what: String,
+    /// Distance from the object's true position, mm.
+    pub error: f64,
+    pub held: bool,
+}
+
+/// A part dropped into a bin.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Sorted {
+    pub label: String,
+    pub bin: String,
+    pub correct: bool,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct SimReport {
+    pub placements: Vec<Placement>,
+    pub picks: Vec<Pick>,
+    pub sorted: Vec<Sorted>,
+    /// Faults injected: kind and the plan step that was running.
+    pub faults: Vec<(String, u32)>,
+    /// Parts still on each zone at the end.
+    pub left_on_zones: Vec<(String, usize)>,
+}
+
+/// What a gripper holds.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Held {
+    /// Labware from storage or a station.
+    Plate,
+    /// A labelled part from a zone.
+    Part { label: String },
+    /// The object at a scanner target.
+    Object { target: usize },
+}
+
+#[derive(Clone, Debug)]
+pub struct ArmState {
+    /// The tool flange in the arm's base frame.
+    pub pose: Isometry3<f64>,
+    pub holding: Option<Held>,
+    pub outputs: HashMap<u32, bool>,
+}
+
+/// A labelled part on a zone, at (x, y) in the zone's frame.
+#[derive(Clone, Debug)]
+pub struct Part {
+    pub label: String,
+    pub x: f64,
+    pub y: f64,
+    /// Rotation of the sticker in the image, rad.
+    pub angle: f64,
+}
+
+pub struct World {
+    pub lab: Lab,
+    pub config: SimConfig,
+    rng: ChaCha8Rng,
+    /// The step the executor started last (shared with it), for step-triggered faults.
+    step_started: Arc<AtomicU32>,
+    occurrences: HashMap<FaultKind, usize>,
+    fired: Vec<usize>,
+    /// Each instrument's true pose relative to its nominal one.
+    disturbance: HashMap<String, Isometry3<f64>>,
+    /// Each landmark's true pose relative to its declared one (markers are placed by hand).
+    landmarks: HashMap<(String, u32), Isometry3<f64>>,
+    /// The station whose dock the base is at, and the base's pose error there (true base pose in
+    /// the ideal docked base pose).
+    pub base_at: Option<String>,
+    base_error: Isometry3<f64>,
+    pub arms: HashMap<String, ArmState>,
+    pub parts: HashMap<String, Vec<Part>>,
+    /// The scanner targets (world), and which one the person holds the scanner on.
+    pub targets: Vec<Point3<f64>>,
+    pub taken: Vec<bool>,
+    pub scanner_at: Option<usize>,
+    pub report: SimReport,
+}
+
+impl World {
+    pub fn new(lab: &Lab, config: SimConfig, step_started: Arc<AtomicU32>) -> World {
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+        let mut disturbance = HashMap::new();
+        for station in &lab.stations {
+            let pose = planar(&mut rng, config.disturbance_mm, config.disturbance_deg);
+            disturbance.insert(station.name.clone(), pose);
+        }
+        let mut landmarks = HashMap::new();
+        for set in &lab.markers {
+            for (id, _) in &set.markers {
+                let offset = planar(&mut rng, config.landmark_mm, 0.0);
+                landmarks.insert((set.name.clone(), *id), offset);
+            }
+        }
+        let mut arms = HashMap::new();
+        for arm in &lab.arms {
+            let home = arm.home.as_ref().map(|h| h.isometry()).unwrap_or_else(|| Isometry3::translation(0.0, 0.0, arm.reach * 0.5));
+            arms.insert(arm.name.clone(), ArmState { pose: home, holding: None, outputs: HashMap::new() });
+        }
+        let mut world = World {
+            lab: lab.clone(),
+            config,
+            rng,
+            step_started,
+            occurrences: HashMap::new(),
+            fired: Vec::new(),
+            disturbance,
+            landmarks,
+            base_at: None,
+            base_error: Isometry3::identity(),
+            arms,
+            parts: HashMap::new(),
+            targets: Vec::new(),
+            taken: Vec::new(),
+            scanner_at: None,
+            report: SimReport::default(),
+        };
+        world.lay_out_parts();
+        world.lay_out_targets();
+        world
+    }
+
+    /// Whether to inject a fault of this kind now.
+    pub fn fault(&mut self, kind: FaultKind) -> bool {
+        let count = {
+            let c = self.occurrences.entry(kind).or_insert(0);
+            *c += 1;
+            *c
+        };
+        let step = self.step_started.load(Ordering::Relaxed);
+        let faults = self.config.faults.clone();
+        for (index, fault) in faults.iter().enumerate() {
+            if fault.kind != kind {
+                continue;
+            }
+            let fire = match fault.when {
+                FaultWhen::Probability(p) => self.rng.random::<f64>() < p,
+                FaultWhen::Step(s) => step >= s && !self.fired.contains(&index),
+                FaultWhen::Occurrence(n) => count == n,
+            };
+            if fire {
+                self.fired.push(index);
+                self.report.faults.push((kind.name().to_string(), step));
+                return true;
+            }
+        }
+        false
+    }
+
+    pub fn uniform(&mut self, half_width: f64) -> f64 {
+        if half_width <= 0.0 {
+            return 0.0;
+        }
+        self.rng.random_range(-half_width..=half_width)
+    }
+
+    pub fn normal(&mut self, sigma: f64) -> f64 {
+        match Normal::new(0.0, sigma) {
+            Ok(n) if sigma > 0.0 => n.sample(&mut self.rng),
+            _ => 0.0,
+        }
+    }
+
+    pub fn chance(&mut self, p: f64) -> bool {
+        self.rng.random::<f64>() < p
+    }
+
+    pub fn normal_vector(&mut self, sigma: f64) -> Vector3<f64> {
+        Vector3::new(self.normal(sigma), self.normal(sigma), self.normal(sigma))
+    }
+
+    /// A small random rigid motion: ±mm per axis, ±deg about each axis.
+    pub fn jitter(&mut self, mm: f64, deg: f64) -> Isometry3<f64> {
+        let t = Vector3::new(self.uniform(mm), self.uniform(mm), self.uniform(mm));
+        let r = UnitQuaternion::from_euler_angles(
+            self.uniform(deg).to_radians(),
+            self.uniform(deg).to_radians(),
+            self.uniform(deg).to_radians(),
+        );
+        Isometry3::from_parts(Translation3::from(t), r)
+    }
+
+    /// The base arrives at a station's dock by navigation.
+    pub fn arrive(&mut self, station: Option<String>) {
+        self.base_at = station;
+        let (mm, deg) = (self.config.waypoint_mm, self.config.waypoint_deg);
+        self.base_error = planar(&mut self.rng, mm, deg);
+    }
+
+    /// The base docks on its station's VL marker.
+    pub fn dock(&mut self) {
+        let (mm, deg) = (self.config.docking_mm, self.config.docking_deg);
+        self.base_error = planar(&mut self.rng, mm, deg);
+    }
+
+    /// Where a landmark of a marker set truly is.
+    pub fn world_from_landmark(&self, set: &str, id: u32) -> Option<Isometry3<f64>> {
+        let declared = self.lab.marker_set(set)?.markers.iter().find(|(i, _)| *i == id)?.1.isometry();
+        Some(declared * self.landmarks.get(&(set.to_string(), id)).copied().unwrap_or_else(Isometry3::identity))
+    }
+
+    /// An arm base in `world` (the frame the base carries, or the cell's).
+    pub fn world_from_arm_base(&self, arm: &str) -> Isometry3<f64> {
+        self.lab.arm(arm).and_then(|a| a.mount.as_ref()).map(|m| m.isometry()).unwrap_or_else(Isometry3::identity)
+    }
+
+    /// Where a station's instrument frame truly is in `world`, if the base is docked there (or
+    /// there is no base, so the cell is fixed).
+    pub fn world_from_inst(&self, station: &str) -> Option<Isometry3<f64>> {
+        let model = self.lab.station(station)?;
+        let at = model.at.as_ref()?.isometry();
+        let disturbance = self.disturbance.get(station).copied().unwrap_or_else(Isometry3::identity);
+        if self.lab.bases.is_empty() {
+            return Some(at * disturbance);
+        }
+        if self.base_at.as_deref() != Some(station) {
+            return None;
+        }
+        Some(self.base_error.inverse() * at * disturbance)
+    }
+
+    pub fn world_from_marker(&self, station: &str) -> Option<Isometry3<f64>> {
+        let model = self.lab.station(station)?;
+        Some(self.world_from_inst(station)? * inst_from_marker(model))
+    }
+
+    /// Judges a release at the arm's current pose: at a station's handover it is a placement.
+    pub fn judge_release(&mut self, arm: &str) {
+        let Some(state) = self.arms.get(arm) else { return };
+        let world_from_tool = self.world_from_arm_base(arm) * state.pose;
+        let mut best: Option<(String, f64, f64, bool)> = None;
+        for station in &self.lab.stations {
+            let (Some(handover), Some(world_from_inst)) = (station.handover.as_ref(), self.world_from_inst(&station.name)) else {
+                continue;
+            };
+            let truth = world_from_inst * handover.isometry();
+            let position = (truth.translation.vector - world_from_tool.translation.vector).norm();
+            let angle = truth.rotation.angle_to(&world_from_tool.rotation).to_degrees();
+            if position > 200.0 {
+                continue;
+            }
+            let tolerance = station.tolerance.clone().unwrap_or(crate::model::Tolerance { position: 1.5, angle: None });
+            let within = position <= tolerance.position && tolerance.angle.is_none_or(|a| angle <= a);
+            if best.as_ref().is_none_or(|b| position < b.1) {
+                best = Some((station.name.clone(), position, angle, within));
+            }
+        }
+        if let Some((station, position_error, angle_error, within_tolerance)) = best {
+            self.report.placements.push(Placement { station, position_error, angle_error, within_tolerance });
+        }
+    }
+
+    fn lay_out_parts(&mut self) {
+        let labels: Vec<String> = self.lab.bins.iter().flat_map(|b| b.entries.iter().map(|(l, _)| l.clone())).collect();
+        if labels.is_empty() {
+            return;
+        }
+        let zones: Vec<(String, f64, f64)> = self.lab.zones.iter().map(|z| (z.name.clone(), z.observe.x, z.observe.y)).collect();
+        for (zone, cx, cy) in zones {
+            let mut parts: Vec<Part> = Vec::new();
+            let mut attempts = 0;
+            while parts.len() < self.config.qr_items && attempts < 10_000 {
+                attempts += 1;
+                // Within the camera's view from the observation pose (about 225 × 400 mm).
+                let x = cx + self.uniform(90.0);
+                let y = cy + self.uniform(170.0);
+                // Stickers are 20 mm; keep parts apart so that each can be picked alone.
+                if parts.iter().any(|p| (p.x - x).hypot(p.y - y) < 35.0) {
+                    continue;
+                }
+                let label = labels[self.rng.random_range(0..labels.len())].clone();
+                let angle = self.uniform(std::f64::consts::PI);
+                parts.push(Part { label, x, y, angle });
+            }
+            self.parts.insert(zone, parts);
+        }
+    }
+
+    fn lay_out_targets(&mut self) {
+        let Some(scanner) = self.lab.scanners.first() else { return };
+        let Some(set) = self.lab.marker_set(&scanner.markers) else { return };
+        // Targets lie among the markers, on the table, within the first arm's reach.
+        let reach = self.lab.arms.first().map(|a| a.reach).unwrap_or(500.0);
+        let n = set.markers.len().max(1) as f64;
+        let (cx, cy) = set.markers.iter().fold((0.0, 0.0), |(x, y), (_, p)| (x + p.x / n, y + p.y / n));
+        let mut targets = Vec::new();
+        let mut attempts = 0;
+        while targets.len() < self.config.scanner_targets && attempts < 10_000 {
+            attempts += 1;
+            let p = Point3::new(cx + 200.0 + self.uniform(150.0), cy + self.uniform(250.0), 0.0);
+            if p.coords.norm() < 0.8 * reach && p.coords.norm() > 150.0 {
+                targets.push(p);
+            }
+        }
+        self.taken = vec![false; targets.len()];
+        self.targets = targets;
+    }
+
+    /// Records the parts left on each zone.
+    pub fn finish(&mut self) -> SimReport {
+        let mut left: Vec<(String, usize)> = self.parts.iter().map(|(z, p)| (z.clone(), p.len())).collect();
+        left.sort();
+        self.report.left_on_zones = left;
+        self.report.clone()
+    }
+}
+
+/// A random planar displacement: ±mm in x and y, ±deg about z.
+fn planar(rng: &mut ChaCha8Rng, mm: f64, deg: f64) -> Isometry3<f64> {
+    let mut u = |h: f64| if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
+    let (x, y, yaw) = (u(mm), u(mm), u(deg));
+    Isometry3::from_parts(Translation3::new(x, y, 0.0), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw.to_radians()))
+}
+
+/// The marker in the instrument frame: the inverse of the touch layout's corner, or the same
+/// frame when the station has no touch points.
+pub fn inst_from_marker(station: &Station) -> Isometry3<f64> {
+    match touch_layout(station) {
+        Some(layout) => layout.marker_from_inst().inverse(),
+        None => Isometry3::identity(),
+    }
+}
+
+pub fn touch_layout(station: &Station) -> Option<TouchLayout> {
+    let touch = station.touch.as_ref()?;
+    let faces: Vec<Vec<Point3<f64>>> =
+        touch.faces.iter().map(|f| f.points.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect()).collect();
+    let faces: [Vec<Point3<f64>>; 3] = faces.try_into().ok()?;
+    TouchLayout::new(faces).ok()
+}

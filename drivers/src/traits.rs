@@ -1,0 +1,121 @@
+//! The driver traits: one per kind of device, object-safe, `Send + Sync`, async.
+//!
+//! Every pose an arm takes or reports is its tool flange in the arm's own base frame, in
+//! millimetres; speeds are mm/s, forces N. The executor converts between frames; drivers never
+//! see `world`.
+
+use crate::error::DriverError;
+use async_trait::async_trait;
+use nalgebra::{Isometry3, Point2, Point3, Unit, Vector3};
+
+pub type Pose = Isometry3<f64>;
+
+/// A robot arm.
+#[async_trait]
+pub trait Arm: Send + Sync {
+    /// Moves the tool flange to `target` (in the arm's base frame) at `speed` mm/s, returning when
+    /// the motion is done.
+    async fn move_to(&self, target: &Pose, speed: f64) -> Result<(), DriverError>;
+    /// Moves to joint positions (radians) at a fraction (0, 1] of the joints' top speed.
+    async fn move_joints(&self, joints: &[f64], speed_fraction: f64) -> Result<(), DriverError>;
+    /// Where the tool flange is now, in the arm's base frame.
+    async fn current_pose(&self) -> Result<Pose, DriverError>;
+    async fn set_digital_output(&self, index: u32, on: bool) -> Result<(), DriverError>;
+    /// Stops any motion now. Must succeed whenever the arm is reachable at all.
+    async fn stop(&self) -> Result<(), DriverError>;
+}
+
+/// A parallel gripper or a vacuum cup.
+#[async_trait]
+pub trait Gripper: Send + Sync {
+    /// Closes (or switches the vacuum on) and confirms the grasp.
+    async fn grip(&self) -> Result<(), DriverError>;
+    async fn release(&self) -> Result<(), DriverError>;
+    /// Whether something is held right now.
+    async fn holding(&self) -> Result<bool, DriverError>;
+}
+
+/// An image: 8-bit, row-major, `channels` interleaved.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub channels: u8,
+    pub data: Vec<u8>,
+}
+
+#[async_trait]
+pub trait Camera: Send + Sync {
+    async fn capture(&self) -> Result<Image, DriverError>;
+}
+
+/// A fiducial marker seen by a camera.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MarkerDetection {
+    pub id: u32,
+    /// The marker's pose in the camera's optical frame (z forward), mm.
+    pub camera_from_marker: Pose,
+    /// RMS reprojection error of the marker's corners, pixels.
+    pub reprojection_error: f64,
+}
+
+/// A decoded QR code.
+#[derive(Clone, Debug, PartialEq)]
+pub struct QrDetection {
+    pub text: String,
+    /// Corners in undistorted pixel coordinates.
+    pub corners: [Point2<f64>; 4],
+    /// The centroid of the corners: where to pick.
+    pub centroid: Point2<f64>,
+}
+
+/// What one camera sees: detections in its current image.
+#[async_trait]
+pub trait Vision: Send + Sync {
+    /// Fiducial markers of a dictionary (`4x4_50`) with side `size` mm.
+    async fn detect_markers(&self, dictionary: &str, size: f64) -> Result<Vec<MarkerDetection>, DriverError>;
+    /// Every QR code in view, decoded. A code seen but not decodable is `QrUnreadable`.
+    async fn detect_qr(&self) -> Result<Vec<QrDetection>, DriverError>;
+}
+
+/// A touch probe on an arm: guarded moves that stop at contact.
+#[async_trait]
+pub trait TouchProbe: Send + Sync {
+    /// Moves the probe's tip centre from `start` along `direction` (both in the arm's base frame)
+    /// by at most `travel` mm at `speed` mm/s until contact, and returns the tip centre at contact
+    /// (where the probe's velocity reached zero).
+    async fn guarded_move(
+        &self,
+        start: &Point3<f64>,
+        direction: &Unit<Vector3<f64>>,
+        travel: f64,
+        speed: f64,
+    ) -> Result<Point3<f64>, DriverError>;
+}
+
+/// A mobile base.
+#[async_trait]
+pub trait MobileBase: Send + Sync {
+    /// Drives to a named waypoint (SLAM navigation).
+    async fn navigate(&self, waypoint: &str) -> Result<(), DriverError>;
+    /// Docks on the VL marker with this number, from near it.
+    async fn dock(&self, marker: u32) -> Result<(), DriverError>;
+    /// The base's pose in its map: x, y in mm, heading in radians.
+    async fn current_pose(&self) -> Result<(f64, f64, f64), DriverError>;
+    async fn stop(&self) -> Result<(), DriverError>;
+}
+
+/// An instrument with named actions (`receive`, `run`, `give`, ...).
+#[async_trait]
+pub trait Instrument: Send + Sync {
+    /// Runs an action and returns when it is done.
+    async fn action(&self, name: &str) -> Result<(), DriverError>;
+    async fn stop(&self) -> Result<(), DriverError>;
+}
+
+/// Something to wait for: a button, a digital input.
+#[async_trait]
+pub trait Trigger: Send + Sync {
+    /// Returns at the next press.
+    async fn wait(&self) -> Result<(), DriverError>;
+}

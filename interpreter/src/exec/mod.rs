@@ -1,0 +1,862 @@
+//! The executor: runs a [`Plan`] against any set of [`Devices`].
+//!
+//! The same code serves dry-runs and real runs; only the devices and the clock differ (a dry-run
+//! runs under tokio's paused clock). Within a block, a step starts as soon as no step still
+//! running shares a resource with it, so two arms move at once when the protocol lets them; a step
+//! without resources (a wait, a log) waits for everything before it. `on failure retry N` and
+//! `recover { }` are honoured; an unhandled failure stops every device and reports the step, the
+//! reason and the source line.
+
+pub mod value;
+
+use crate::drivers::error::DriverError;
+use crate::drivers::geometry::{self, TouchLayout, Touches};
+use crate::drivers::traits::{Arm, TouchProbe};
+use crate::drivers::Devices;
+use crate::model::{Frame, Gripper, Lab, Tool};
+use crate::plan::{Expr, Plan, Resource, Rough, StationRef, Step, StepKind};
+use crate::source::Location;
+use futures::future::BoxFuture;
+use futures::stream::{FuturesUnordered, StreamExt};
+use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector3};
+use serde::Serialize;
+use std::collections::{BTreeSet, HashMap};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use value::{from_plan, RtValue, Scope};
+
+#[derive(Clone, Debug)]
+pub struct ExecOptions {
+    /// Iterations after which a `repeat until` is taken to be stuck.
+    pub max_iterations: u64,
+    /// Probing speed, mm/s.
+    pub probe_speed: f64,
+    /// How far before a face a touch starts, mm.
+    pub probe_approach: f64,
+    /// How far above a pick or place the arm approaches from, mm.
+    pub approach: f64,
+    /// Frames per second of a `measure`.
+    pub frame_rate: f64,
+    /// The camera's distance above a marker it localizes, mm.
+    pub view_distance: f64,
+    /// Overrides every `localize` strategy (`--strategy`).
+    pub strategy: Option<(Option<Rough>, bool)>,
+    /// Keep a timeline entry for each step run.
+    pub timeline: bool,
+}
+
+impl Default for ExecOptions {
+    fn default() -> ExecOptions {
+        ExecOptions {
+            max_iterations: 100_000,
+            probe_speed: 10.0,
+            probe_approach: 10.0,
+            approach: 50.0,
+            frame_rate: 30.0,
+            view_distance: 300.0,
+            strategy: None,
+            timeline: true,
+        }
+    }
+}
+
+/// One step as it ran.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TimelineEntry {
+    pub step: u32,
+    pub kind: &'static str,
+    pub line: usize,
+    /// Seconds from the start of the run.
+    pub start: f64,
+    pub duration: f64,
+    pub devices: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LogEntry {
+    pub time: f64,
+    pub step: u32,
+    pub text: String,
+}
+
+/// Why a run stopped.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Failure {
+    pub step: u32,
+    pub kind: &'static str,
+    pub location: Location,
+    /// What failed, in words.
+    pub reason: String,
+    /// The driver's failure kind (`grasp-lost`, `marker-not-seen`, ...), or `error` for a mistake
+    /// the executor found (a value it could not compute).
+    pub failure: String,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RunReport {
+    /// Seconds from start to end (virtual in a dry-run).
+    pub duration: f64,
+    pub steps: u64,
+    pub timeline: Vec<TimelineEntry>,
+    pub logs: Vec<LogEntry>,
+    pub retries: u32,
+    pub recovered: u32,
+    pub failure: Option<Failure>,
+    /// Devices that could not be stopped after a failure.
+    pub stop_failures: Vec<String>,
+    /// For each arm, the largest share of its reach a move used.
+    pub reach_used: std::collections::BTreeMap<String, f64>,
+}
+
+#[derive(Debug)]
+enum ExecError {
+    Driver(DriverError),
+    Eval(String),
+}
+
+impl ExecError {
+    fn reason(&self) -> String {
+        match self {
+            ExecError::Driver(e) => e.to_string(),
+            ExecError::Eval(e) => e.clone(),
+        }
+    }
+
+    fn kind(&self) -> String {
+        match self {
+            ExecError::Driver(e) => e.kind().to_string(),
+            ExecError::Eval(_) => "error".to_string(),
+        }
+    }
+
+    /// Retries and recover blocks handle device failures; a value that cannot be computed is a
+    /// mistake no retry will mend.
+    fn recoverable(&self) -> bool {
+        matches!(self, ExecError::Driver(e) if !matches!(e, DriverError::Limit(_) | DriverError::Unsupported { .. }))
+    }
+}
+
+impl From<DriverError> for ExecError {
+    fn from(e: DriverError) -> ExecError {
+        ExecError::Driver(e)
+    }
+}
+
+impl From<String> for ExecError {
+    fn from(e: String) -> ExecError {
+        ExecError::Eval(e)
+    }
+}
+
+impl From<&str> for ExecError {
+    fn from(e: &str) -> ExecError {
+        ExecError::Eval(e.to_string())
+    }
+}
+
+type StepResult = Result<(), Box<Failure>>;
+
+#[derive(Clone, Debug)]
+struct Localized {
+    world_from_inst: Isometry3<f64>,
+    world_from_marker: Isometry3<f64>,
+    fresh: bool,
+}
+
+#[derive(Default)]
+struct RunState {
+    params: HashMap<String, RtValue>,
+    vars: HashMap<String, RtValue>,
+    zone_empty: HashMap<String, bool>,
+    localized: HashMap<String, Localized>,
+    /// The last known tool flange of each arm, in its base frame.
+    tool: HashMap<String, Isometry3<f64>>,
+    timeline: Vec<TimelineEntry>,
+    logs: Vec<LogEntry>,
+    steps: u64,
+    retries: u32,
+    recovered: u32,
+    reach_used: std::collections::BTreeMap<String, f64>,
+}
+
+pub struct Executor<'a> {
+    plan: &'a Plan,
+    devices: &'a Devices,
+    options: ExecOptions,
+    state: Mutex<RunState>,
+    start: tokio::time::Instant,
+    /// Where to publish the id of each step as it starts (the simulator's fault injection).
+    progress: Option<Arc<AtomicU32>>,
+}
+
+impl<'a> Executor<'a> {
+    pub fn new(plan: &'a Plan, devices: &'a Devices, options: ExecOptions) -> Executor<'a> {
+        let mut state = RunState::default();
+        for param in &plan.params {
+            state.params.insert(param.name.clone(), from_plan(&param.value));
+        }
+        Executor { plan, devices, options, state: Mutex::new(state), start: tokio::time::Instant::now(), progress: None }
+    }
+
+    pub fn with_progress(mut self, progress: Arc<AtomicU32>) -> Executor<'a> {
+        self.progress = Some(progress);
+        self
+    }
+
+    fn lab(&self) -> &Lab {
+        &self.plan.lab
+    }
+
+    fn state(&self) -> MutexGuard<'_, RunState> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn now(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// Runs the plan to its end or its first unhandled failure, then stops every device if it
+    /// failed.
+    pub async fn run(self) -> RunReport {
+        let result = self.block(&self.plan.steps).await;
+        let mut stop_failures = Vec::new();
+        if result.is_err() {
+            for (device, error) in self.devices.stop_all().await {
+                stop_failures.push(format!("{device}: {error}"));
+            }
+        }
+        let duration = self.now();
+        let state = self.state.into_inner().unwrap_or_else(|p| p.into_inner());
+        RunReport {
+            duration,
+            steps: state.steps,
+            timeline: state.timeline,
+            logs: state.logs,
+            retries: state.retries,
+            recovered: state.recovered,
+            failure: result.err().map(|f| *f),
+            stop_failures,
+            reach_used: state.reach_used,
+        }
+    }
+
+    fn eval(&self, expr: &Expr) -> Result<RtValue, ExecError> {
+        let state = self.state();
+        let scope = Scope { lab: self.lab(), params: &state.params, vars: &state.vars, zone_empty: &state.zone_empty };
+        scope.eval(expr).map_err(ExecError::Eval)
+    }
+
+    // --- blocks and steps -------------------------------------------------------------------
+
+    /// Runs a block: each step starts once no running step shares a resource with it.
+    fn block<'s>(&'s self, steps: &'s [Step]) -> BoxFuture<'s, StepResult> {
+        Box::pin(async move {
+            let mut running: FuturesUnordered<BoxFuture<'s, (usize, StepResult)>> = FuturesUnordered::new();
+            let mut busy: Vec<(usize, &'s [Resource])> = Vec::new();
+            let mut bound: Vec<(String, Option<RtValue>)> = Vec::new();
+            for (index, step) in steps.iter().enumerate() {
+                while busy.iter().any(|(_, r)| conflicts(r, &step.resources)) {
+                    let Some((done, result)) = running.next().await else { break };
+                    busy.retain(|(i, _)| *i != done);
+                    if let Err(failure) = result {
+                        self.restore(bound);
+                        return Err(failure);
+                    }
+                }
+                if let StepKind::Let { name, .. } | StepKind::Scan { into: Some(name), .. } | StepKind::Measure { into: Some(name), .. } =
+                    &step.kind
+                {
+                    let previous = self.state().vars.get(name).cloned();
+                    bound.push((name.clone(), previous));
+                }
+                running.push(Box::pin(async move { (index, self.step(step).await) }));
+                busy.push((index, &step.resources));
+            }
+            while let Some((_, result)) = running.next().await {
+                if let Err(failure) = result {
+                    self.restore(bound);
+                    return Err(failure);
+                }
+            }
+            self.restore(bound);
+            Ok(())
+        })
+    }
+
+    /// Names bound in a block go out of scope at its end.
+    fn restore(&self, bound: Vec<(String, Option<RtValue>)>) {
+        let mut state = self.state();
+        for (name, previous) in bound.into_iter().rev() {
+            match previous {
+                Some(v) => state.vars.insert(name, v),
+                None => state.vars.remove(&name),
+            };
+        }
+    }
+
+    fn fail(&self, step: &Step, error: &ExecError) -> Box<Failure> {
+        Box::new(Failure {
+            step: step.id,
+            kind: step.kind.name(),
+            location: step.location.clone(),
+            reason: error.reason(),
+            failure: error.kind(),
+        })
+    }
+
+    /// One step with its handlers.
+    async fn step(&self, step: &Step) -> StepResult {
+        if let Some(progress) = &self.progress {
+            progress.fetch_max(step.id, Ordering::Relaxed);
+        }
+        let retries = match step.on_failure.as_ref().and_then(|h| h.retry.as_ref()) {
+            Some(expr) => match self.eval(expr) {
+                Ok(RtValue::Count(n)) => n,
+                Ok(other) => {
+                    return Err(self.fail(step, &ExecError::Eval(format!("a number of retries is a count, not {}", other.describe()))))
+                }
+                Err(e) => return Err(self.fail(step, &e)),
+            },
+            None => 0,
+        };
+        let mut attempt = 0;
+        loop {
+            let started = self.now();
+            let outcome = self.step_once(step).await;
+            let failure = match outcome {
+                Ok(()) => {
+                    self.record(step, started);
+                    return Ok(());
+                }
+                // A failure inside a compound step was reported where it happened.
+                Err(Outcome::Nested(failure)) => failure,
+                Err(Outcome::Here(error)) => {
+                    self.record(step, started);
+                    let recoverable = error.recoverable();
+                    let failure = self.fail(step, &error);
+                    if !recoverable {
+                        return Err(failure);
+                    }
+                    failure
+                }
+            };
+            if attempt < retries && failure.failure != "error" {
+                attempt += 1;
+                self.state().retries += 1;
+                self.log(step.id, format!("retry {attempt} of {retries} after: {}", failure.reason));
+                continue;
+            }
+            match step.on_failure.as_ref().and_then(|h| h.recover.as_ref()) {
+                Some(recover) if failure.failure != "error" => {
+                    self.state().recovered += 1;
+                    self.log(step.id, format!("recovering from: {} (line {})", failure.reason, failure.location.line));
+                    return self.block(recover).await;
+                }
+                _ => return Err(failure),
+            }
+        }
+    }
+
+    fn record(&self, step: &Step, started: f64) {
+        let mut state = self.state();
+        state.steps += 1;
+        if !self.options.timeline
+            || step.resources.iter().all(|r| matches!(r, Resource::Var(_)))
+                && !matches!(step.kind, StepKind::Wait { .. } | StepKind::WaitFor { .. })
+        {
+            return;
+        }
+        if !step.kind.bodies().is_empty() {
+            return;
+        }
+        let devices: Vec<String> = step
+            .resources
+            .iter()
+            .filter_map(|r| match r {
+                Resource::Arm(a) | Resource::Base(a) | Resource::Camera(a) | Resource::Scanner(a) => Some(a.clone()),
+                Resource::Station(StationRef::Name(s)) => Some(s.clone()),
+                Resource::Station(StationRef::Var(v)) => match state.vars.get(v) {
+                    Some(RtValue::Entity { name, .. }) => Some(name.clone()),
+                    _ => None,
+                },
+                Resource::Var(_) => None,
+            })
+            .collect();
+        let end = self.now();
+        state.timeline.push(TimelineEntry {
+            step: step.id,
+            kind: step.kind.name(),
+            line: step.location.line,
+            start: started,
+            duration: end - started,
+            devices: devices.join(", "),
+        });
+    }
+
+    fn log(&self, step: u32, text: String) {
+        let time = self.now();
+        self.state().logs.push(LogEntry { time, step, text });
+    }
+
+    async fn step_once(&self, step: &Step) -> Result<(), Outcome> {
+        match &step.kind {
+            StepKind::Repeat { count, body } => {
+                let n = match self.eval(count).map_err(Outcome::Here)? {
+                    RtValue::Count(n) => n,
+                    other => return Err(Outcome::Here(ExecError::Eval(format!("`repeat` needs a count, not {}", other.describe())))),
+                };
+                for _ in 0..n {
+                    self.block(body).await.map_err(Outcome::Nested)?;
+                }
+                Ok(())
+            }
+            StepKind::RepeatUntil { condition, body } => {
+                for _ in 0..self.options.max_iterations {
+                    self.block(body).await.map_err(Outcome::Nested)?;
+                    match self.eval(condition).map_err(Outcome::Here)? {
+                        RtValue::Bool(true) => return Ok(()),
+                        RtValue::Bool(false) => {}
+                        other => return Err(Outcome::Here(ExecError::Eval(format!("the condition is {}, not a bool", other.describe())))),
+                    }
+                }
+                Err(Outcome::Here(ExecError::Eval(format!("the loop did not end after {} iterations", self.options.max_iterations))))
+            }
+            StepKind::ForEach { var, list, body } => {
+                let items = match self.eval(list).map_err(Outcome::Here)? {
+                    RtValue::List(items) => items,
+                    other => return Err(Outcome::Here(ExecError::Eval(format!("`for` needs a list, not {}", other.describe())))),
+                };
+                let previous = self.state().vars.get(var).cloned();
+                let mut result = Ok(());
+                for item in items {
+                    self.state().vars.insert(var.clone(), item);
+                    if let Err(f) = self.block(body).await {
+                        result = Err(Outcome::Nested(f));
+                        break;
+                    }
+                }
+                self.restore(vec![(var.clone(), previous)]);
+                result
+            }
+            StepKind::If { branches, otherwise } => {
+                for branch in branches {
+                    if let RtValue::Bool(true) = self.eval(&branch.condition).map_err(Outcome::Here)? {
+                        return self.block(&branch.body).await.map_err(Outcome::Nested);
+                    }
+                }
+                match otherwise {
+                    Some(body) => self.block(body).await.map_err(Outcome::Nested),
+                    None => Ok(()),
+                }
+            }
+            _ => self.device_step(step).await.map_err(Outcome::Here),
+        }
+    }
+
+    async fn device_step(&self, step: &Step) -> Result<(), ExecError> {
+        match &step.kind {
+            StepKind::Let { name, value } => {
+                let v = self.eval(value)?;
+                self.state().vars.insert(name.clone(), v);
+                Ok(())
+            }
+            StepKind::Log { args } => {
+                let parts = args.iter().map(|a| self.eval(a).map(|v| v.describe())).collect::<Result<Vec<_>, _>>()?;
+                self.log(step.id, parts.join(" "));
+                Ok(())
+            }
+            StepKind::Assert { condition, message } => match self.eval(condition)? {
+                RtValue::Bool(true) => Ok(()),
+                _ => {
+                    let text = match message {
+                        Some(m) => self.eval(m)?.describe(),
+                        None => "the assertion failed".to_string(),
+                    };
+                    Err(ExecError::Eval(format!("assertion failed: {text}")))
+                }
+            },
+            StepKind::Wait { duration } => match self.eval(duration)? {
+                RtValue::Quantity { value, .. } if value >= 0.0 && value.is_finite() => {
+                    tokio::time::sleep(std::time::Duration::from_secs_f64(value)).await;
+                    Ok(())
+                }
+                other => Err(ExecError::Eval(format!("cannot wait {}", other.describe()))),
+            },
+            StepKind::WaitFor { trigger } => match self.eval(trigger)? {
+                RtValue::Entity { name, .. } => Ok(self.devices.trigger(&name)?.wait().await?),
+                other => Err(ExecError::Eval(format!("cannot wait for {}", other.describe()))),
+            },
+            StepKind::Goto { base, station } => {
+                let station = self.station(station)?;
+                let dock =
+                    self.lab().station(&station).and_then(|s| s.dock.clone()).ok_or_else(|| format!("station `{station}` has no dock"))?;
+                // The base moves: what was localized no longer holds.
+                for l in self.state().localized.values_mut() {
+                    l.fresh = false;
+                }
+                self.devices.base(base)?.navigate(&dock).await?;
+                Ok(())
+            }
+            StepKind::Localize { station, rough, touch, arm } => {
+                let station = self.station(station)?;
+                let (rough, touch) = self.options.strategy.unwrap_or((*rough, *touch));
+                self.localize(&station, rough, touch, arm.as_deref()).await
+            }
+            StepKind::Action { station, action } => {
+                let station = self.station(station)?;
+                Ok(self.devices.instrument(&station)?.action(action).await?)
+            }
+            StepKind::Pick { from, arm, .. } => {
+                let target = self.target(from)?;
+                self.handle(arm, &target, true).await
+            }
+            StepKind::Place { at, arm, .. } => {
+                let target = self.target(at)?;
+                self.handle(arm, &target, false).await
+            }
+            StepKind::Grip { arm, .. } => Ok(self.devices.gripper(arm)?.grip().await?),
+            StepKind::Release { arm } => Ok(self.devices.gripper(arm)?.release().await?),
+            StepKind::Move { arm, to, speed } => {
+                let target = match self.eval(to)? {
+                    RtValue::Pose { pose, frame: Some(frame) } => self.world_from(&frame)? * pose,
+                    other => return Err(ExecError::Eval(format!("cannot move to {}", other.describe()))),
+                };
+                let speed = match speed {
+                    Some(s) => match self.eval(s)? {
+                        RtValue::Quantity { value, .. } => value,
+                        other => return Err(ExecError::Eval(format!("a speed is a quantity, not {}", other.describe()))),
+                    },
+                    None => self.arm_speed(arm),
+                };
+                self.move_arm(arm, &target, speed).await
+            }
+            StepKind::Scan { into, zone, camera } => {
+                let detections = self.scan(zone, camera).await?;
+                let mut state = self.state();
+                state.zone_empty.insert(zone.clone(), detections.is_empty());
+                if let Some(into) = into {
+                    state.vars.insert(into.clone(), RtValue::List(detections));
+                }
+                Ok(())
+            }
+            StepKind::Measure { into, source, frames, reject } => {
+                let pose = self.measure(source, frames, reject.as_ref()).await?;
+                if let Some(into) = into {
+                    self.state().vars.insert(into.clone(), pose);
+                }
+                Ok(())
+            }
+            StepKind::Repeat { .. } | StepKind::RepeatUntil { .. } | StepKind::ForEach { .. } | StepKind::If { .. } => Ok(()),
+        }
+    }
+
+    // --- frames ----------------------------------------------------------------------------
+
+    fn station(&self, expr: &Expr) -> Result<String, ExecError> {
+        match self.eval(expr)? {
+            RtValue::Entity { name, .. } => Ok(name),
+            other => Err(ExecError::Eval(format!("expected a station, found {}", other.describe()))),
+        }
+    }
+
+    /// Where a frame is in `world` now.
+    fn world_from(&self, frame: &Frame) -> Result<Isometry3<f64>, ExecError> {
+        self.world_from_depth(frame, 0)
+    }
+
+    fn world_from_depth(&self, frame: &Frame, depth: usize) -> Result<Isometry3<f64>, ExecError> {
+        if depth > 8 {
+            return Err(ExecError::Eval(format!("the frames leading to `{frame}` form a loop")));
+        }
+        let lab = self.lab();
+        match frame {
+            Frame::World => Ok(Isometry3::identity()),
+            Frame::ArmBase(arm) => match lab.arm(arm).and_then(|a| a.mount.as_ref()) {
+                Some(mount) => Ok(self.world_from_depth(&mount.frame, depth + 1)? * mount.isometry()),
+                None => Err(ExecError::Eval(format!("arm `{arm}` has no mount, so `{frame}` is not linked to `world`"))),
+            },
+            Frame::ArmTool(arm) => {
+                let tool = self.state().tool.get(arm).copied();
+                let tool = match tool {
+                    Some(t) => t,
+                    None => return Err(ExecError::Eval(format!("where `{arm}`'s tool is is not known yet"))),
+                };
+                Ok(self.world_from_depth(&Frame::ArmBase(arm.clone()), depth + 1)? * tool)
+            }
+            Frame::Camera(camera) => {
+                let model = lab.camera(camera).ok_or_else(|| format!("no camera `{camera}`"))?;
+                let on = model.on.as_ref().ok_or_else(|| format!("camera `{camera}` is hand-held; its frame is not linked to `world`"))?;
+                let mount = model.mount.as_ref().map(|m| m.isometry()).unwrap_or_else(Isometry3::identity);
+                Ok(self.world_from_depth(on, depth + 1)? * mount)
+            }
+            Frame::Inst(station) | Frame::Marker(station) => {
+                let localized = self.state().localized.get(station).cloned();
+                match localized {
+                    Some(l) if l.fresh => Ok(if matches!(frame, Frame::Inst(_)) { l.world_from_inst } else { l.world_from_marker }),
+                    Some(_) => Err(ExecError::Eval(format!("`{frame}` is stale: the base moved after `{station}` was localized"))),
+                    None => Err(ExecError::Eval(format!("`{frame}` is not known: `{station}` was not localized"))),
+                }
+            }
+            Frame::Landmark(set, id) => {
+                let pose = lab.marker_set(set).and_then(|s| s.markers.iter().find(|(i, _)| i == id)).map(|(_, p)| p.clone());
+                match pose {
+                    Some(p) => Ok(self.world_from_depth(&p.frame, depth + 1)? * p.isometry()),
+                    None => Err(ExecError::Eval(format!("no marker {id} in `{set}`"))),
+                }
+            }
+        }
+    }
+
+    /// A pick or place target as a pose in `world`.
+    fn target(&self, expr: &Expr) -> Result<Isometry3<f64>, ExecError> {
+        match self.eval(expr)? {
+            RtValue::Pose { pose, frame: Some(frame) } => Ok(self.world_from(&frame)? * pose),
+            RtValue::Detection { pose, frame, .. } => Ok(self.world_from(&frame)? * pose),
+            RtValue::Entity { name, .. } => {
+                if let Some(storage) = self.lab().storage(&name) {
+                    return Ok(self.world_from(&storage.at.frame)? * storage.at.isometry());
+                }
+                let handover =
+                    self.lab().station(&name).and_then(|s| s.handover.clone()).ok_or_else(|| format!("`{name}` has no pose to go to"))?;
+                Ok(self.world_from(&Frame::Inst(name))? * handover.isometry())
+            }
+            other => Err(ExecError::Eval(format!("cannot go to {}", other.describe()))),
+        }
+    }
+
+    fn arm_speed(&self, arm: &str) -> f64 {
+        self.devices.arm(arm).map(|a| a.limits().max_speed).unwrap_or(crate::drivers::limiter::DEFAULT_MAX_SPEED)
+    }
+
+    /// Moves an arm's tool flange to a pose given in `world`.
+    async fn move_arm(&self, arm: &str, world_target: &Isometry3<f64>, speed: f64) -> Result<(), ExecError> {
+        let target = self.world_from(&Frame::ArmBase(arm.to_string()))?.inverse() * world_target;
+        let device = self.devices.arm(arm)?;
+        let share = target.translation.vector.norm() / device.limits().reach.max(1e-9);
+        device.move_to(&target, speed).await?;
+        let now = device.current_pose().await.unwrap_or(target);
+        let mut state = self.state();
+        state.tool.insert(arm.to_string(), now);
+        let used = state.reach_used.entry(arm.to_string()).or_insert(0.0);
+        *used = used.max(share);
+        Ok(())
+    }
+
+    /// Pick or place: approach from above, go to the target, grip or release, retreat.
+    async fn handle(&self, arm: &str, target: &Isometry3<f64>, pick: bool) -> Result<(), ExecError> {
+        let gripper = self.devices.gripper(arm)?;
+        let speed = self.arm_speed(arm);
+        let above = Isometry3::from_parts(
+            Translation3::from(target.translation.vector + Vector3::new(0.0, 0.0, self.options.approach)),
+            target.rotation,
+        );
+        self.move_arm(arm, &above, speed).await?;
+        self.move_arm(arm, target, speed / 2.0).await?;
+        if pick {
+            gripper.grip().await?;
+        } else {
+            gripper.release().await?;
+        }
+        self.move_arm(arm, &above, speed).await
+    }
+
+    // --- localization ---------------------------------------------------------------------
+
+    async fn localize(&self, station: &str, rough: Option<Rough>, touch: bool, arm: Option<&str>) -> Result<(), ExecError> {
+        let lab = self.lab();
+        let model = lab.station(station).ok_or_else(|| format!("no station `{station}`"))?.clone();
+        let layout = touch_layout(&model);
+        let inst_from_marker = layout.as_ref().map(|l| l.marker_from_inst().inverse()).unwrap_or_else(Isometry3::identity);
+        let nominal = model.at.as_ref().map(|a| a.isometry());
+        let world_from_marker = match rough {
+            Some(Rough::Vl) => {
+                let base = lab.bases.first().ok_or("`vl` localization needs a mobile base")?;
+                let marker = model.vl_marker.ok_or_else(|| format!("station `{station}` has no VL marker"))?;
+                self.devices.base(&base.name)?.dock(marker).await?;
+                let at = nominal.ok_or_else(|| format!("station `{station}` has no nominal pose"))?;
+                at * inst_from_marker
+            }
+            Some(Rough::Cv) => {
+                let arm = arm.ok_or("`cv` localization needs an arm with a camera")?;
+                self.see_marker(station, &model, arm, nominal.map(|n| n * inst_from_marker)).await?
+            }
+            None => return Err(ExecError::Eval("touching needs a rough pose first".to_string())),
+        };
+        let (world_from_inst, world_from_marker) = if touch {
+            let arm = arm.ok_or("`touch` localization needs an arm with a probe")?;
+            let layout = layout.ok_or_else(|| format!("station `{station}` has no touch points"))?;
+            let fine = self.touch(&layout, arm, &world_from_marker).await?;
+            (fine.world_from_inst, fine.world_from_marker)
+        } else {
+            (world_from_marker * inst_from_marker.inverse(), world_from_marker)
+        };
+        self.state().localized.insert(station.to_string(), Localized { world_from_inst, world_from_marker, fresh: true });
+        Ok(())
+    }
+
+    /// Looks at the station's marker from above with the arm's camera.
+    async fn see_marker(
+        &self,
+        station: &str,
+        model: &crate::model::Station,
+        arm: &str,
+        nominal_marker: Option<Isometry3<f64>>,
+    ) -> Result<Isometry3<f64>, ExecError> {
+        let lab = self.lab();
+        let marker = model.marker.as_ref().ok_or_else(|| format!("station `{station}` has no marker"))?;
+        let camera = lab
+            .cameras
+            .iter()
+            .find(|c| c.on == Some(Frame::ArmTool(arm.to_string())))
+            .ok_or_else(|| format!("arm `{arm}` carries no camera"))?
+            .clone();
+        if let Some(nominal) = nominal_marker {
+            // Camera straight above the marker, looking down.
+            let mount = camera.mount.as_ref().map(|m| m.isometry()).unwrap_or_else(Isometry3::identity);
+            let above = Translation3::from(nominal.translation.vector + Vector3::new(0.0, 0.0, self.options.view_distance));
+            let world_from_camera = Isometry3::from_parts(above, UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0));
+            self.move_arm(arm, &(world_from_camera * mount.inverse()), self.arm_speed(arm)).await?;
+        }
+        let detections = self.devices.vision_for(&camera.name)?.detect_markers(&marker.dict, marker.size).await?;
+        let seen = detections.iter().find(|d| d.id == marker.id).ok_or(DriverError::MarkerNotSeen { id: marker.id })?;
+        Ok(self.world_from(&Frame::Camera(camera.name.clone()))? * seen.camera_from_marker)
+    }
+
+    /// Touches the instrument at its layout's points from a rough marker pose and fits the fine pose.
+    async fn touch(&self, layout: &TouchLayout, arm: &str, world_from_marker: &Isometry3<f64>) -> Result<geometry::FinePose, ExecError> {
+        let tip_radius = match self.lab().arm(arm).and_then(|a| a.tool.clone()) {
+            Some(Tool::Probe { tip, .. }) => tip / 2.0,
+            _ => return Err(ExecError::Eval(format!("arm `{arm}` has no touch probe"))),
+        };
+        let probe = self.devices.probe(arm)?;
+        let base_from_world = self.world_from(&Frame::ArmBase(arm.to_string()))?.inverse();
+        let approach = self.options.probe_approach;
+        let mut touches = Touches { faces: [Vec::new(), Vec::new(), Vec::new()] };
+        for target in layout.probe_targets(world_from_marker, tip_radius, approach) {
+            let start = base_from_world * target.start;
+            let direction = nalgebra::Unit::new_normalize(base_from_world.rotation * target.direction.into_inner());
+            let contact = probe.guarded_move(&start, &direction, 3.0 * approach, self.options.probe_speed).await?;
+            if let Some(face) = touches.faces.get_mut(target.face) {
+                face.push(base_from_world.inverse() * contact);
+            }
+        }
+        geometry::fine_pose_least_squares(layout, &touches, tip_radius, world_from_marker)
+            .map_err(|e| ExecError::Eval(format!("the touch points do not fit: {e}")))
+    }
+
+    // --- vision -------------------------------------------------------------------------------
+
+    async fn scan(&self, zone_name: &str, camera: &str) -> Result<Vec<RtValue>, ExecError> {
+        let lab = self.lab();
+        let zone = lab.zone(zone_name).ok_or_else(|| format!("no zone `{zone_name}`"))?.clone();
+        if let Some(Frame::ArmTool(arm)) = lab.camera(camera).and_then(|c| c.on.clone()) {
+            let observe = self.world_from(&zone.observe.frame)? * zone.observe.isometry();
+            self.move_arm(&arm, &observe, self.arm_speed(&arm)).await?;
+        }
+        let homography = *self.devices.homographies.get(zone_name).ok_or_else(|| format!("zone `{zone_name}` has no homography"))?;
+        let detections = self.devices.vision_for(camera)?.detect_qr().await?;
+        // One sticker is one object: detections in the same grid cell are the same part.
+        let mut cells = BTreeSet::new();
+        let mut out = Vec::new();
+        for d in detections {
+            let cell = ((d.centroid.x / zone.grid).floor() as i64, (d.centroid.y / zone.grid).floor() as i64);
+            if !cells.insert(cell) {
+                continue;
+            }
+            let surface = apply_homography(&homography, &d.centroid).ok_or("the homography maps this pixel to infinity")?;
+            let pose = Isometry3::from_parts(Translation3::new(surface.x, surface.y, zone.pick_z), zone.observe.isometry().rotation);
+            out.push(RtValue::Detection { label: d.text, pose, frame: zone.frame.clone() });
+        }
+        Ok(out)
+    }
+
+    /// Averages the scanner's pose over frames, with outlier rejection.
+    async fn measure(&self, source: &Expr, frames: &Expr, reject: Option<&Expr>) -> Result<RtValue, ExecError> {
+        let Expr::Member { base, .. } = source else { return Err(ExecError::Eval("`measure` reads a scanner's pose".to_string())) };
+        let scanner = match self.eval(base)? {
+            RtValue::Entity { name, .. } => self.lab().scanner(&name).cloned().ok_or_else(|| format!("no scanner `{name}`"))?,
+            other => return Err(ExecError::Eval(format!("`measure` reads a scanner's pose, not {}", other.describe()))),
+        };
+        let n = match self.eval(frames)? {
+            RtValue::Count(n) if n > 0 => n,
+            other => return Err(ExecError::Eval(format!("a number of frames is a positive count, not {}", other.describe()))),
+        };
+        let k = match reject.map(|r| self.eval(r)).transpose()? {
+            Some(RtValue::Filter(k)) => Some(k),
+            Some(other) => return Err(ExecError::Eval(format!("an outlier filter is `iqr(k)`, not {}", other.describe()))),
+            None => None,
+        };
+        let set = self.lab().marker_set(&scanner.markers).cloned().ok_or_else(|| format!("no markers `{}`", scanner.markers))?;
+        let vision = self.devices.vision_for(&scanner.camera)?;
+        let camera_from_tip = scanner.tip.as_ref().map(|t| t.isometry()).unwrap_or_else(Isometry3::identity);
+        let mut samples = Vec::new();
+        for _ in 0..n {
+            let detections = vision.detect_markers(&set.dict, set.size).await?;
+            // The closest marker the set knows gives the best pose.
+            let best =
+                detections.iter().filter_map(|d| set.markers.iter().find(|(id, _)| *id == d.id).map(|(_, p)| (d, p))).min_by(|a, b| {
+                    a.0.camera_from_marker.translation.vector.norm().total_cmp(&b.0.camera_from_marker.translation.vector.norm())
+                });
+            if let Some((detection, marker_pose)) = best {
+                let world_from_marker = self.world_from(&marker_pose.frame)? * marker_pose.isometry();
+                samples.push(world_from_marker * detection.camera_from_marker.inverse() * camera_from_tip);
+            }
+            tokio::time::sleep(std::time::Duration::from_secs_f64(1.0 / self.options.frame_rate)).await;
+        }
+        if samples.len() * 2 < n as usize {
+            return Err(ExecError::Driver(DriverError::NoMarkerSeen));
+        }
+        let pose = match k {
+            Some(k) => geometry::filtered_mean(&samples, k).map(|f| f.pose),
+            None => geometry::average_poses(&samples),
+        }
+        .ok_or(DriverError::NoMarkerSeen)?;
+        let frame = set.markers.first().map(|(_, p)| p.frame.clone()).unwrap_or(Frame::World);
+        let world_from_frame = self.world_from(&frame)?;
+        Ok(RtValue::Pose { pose: world_from_frame.inverse() * pose, frame: Some(frame) })
+    }
+}
+
+enum Outcome {
+    Here(ExecError),
+    Nested(Box<Failure>),
+}
+
+/// Steps conflict when they share a resource, or when either has none (a barrier).
+fn conflicts(a: &[Resource], b: &[Resource]) -> bool {
+    if a.is_empty() || b.is_empty() {
+        return true;
+    }
+    a.iter().any(|x| {
+        b.iter().any(|y| {
+            x == y
+                || matches!(
+                    (x, y),
+                    (Resource::Station(StationRef::Var(_)), Resource::Station(_))
+                        | (Resource::Station(_), Resource::Station(StationRef::Var(_)))
+                )
+        })
+    })
+}
+
+fn apply_homography(h: &nalgebra::Matrix3<f64>, pixel: &Point2<f64>) -> Option<Point2<f64>> {
+    let v = h * nalgebra::Vector3::new(pixel.x, pixel.y, 1.0);
+    if v.z.abs() < 1e-12 {
+        return None;
+    }
+    Some(Point2::new(v.x / v.z, v.y / v.z))
+}
+
+/// The touch layout of a station, if it declares touch points.
+pub fn touch_layout(station: &crate::model::Station) -> Option<TouchLayout> {
+    let touch = station.touch.as_ref()?;
+    let faces: Vec<Vec<Point3<f64>>> =
+        touch.faces.iter().map(|f| f.points.iter().map(|p| Point3::new(p[0], p[1], p[2])).collect()).collect();
+    let faces: [Vec<Point3<f64>>; 3] = faces.try_into().ok()?;
+    TouchLayout::new(faces).ok()
+}
+
+/// Whether an arm's gripper is a vacuum cup.
+pub fn is_vacuum(lab: &Lab, arm: &str) -> bool {
+    matches!(lab.arm(arm).and_then(|a| a.gripper.as_ref()), Some(Gripper::Vacuum { .. }))
+}

@@ -1,0 +1,374 @@
+//! Values at run time, and the evaluation of plan expressions.
+//!
+//! Quantities are in the canonical units of `units` (mm, s, deg, kg, px, and kg·mm/s² for
+//! force), poses are isometries in millimetres with their frame.
+
+use crate::model::{Frame, Lab};
+use crate::plan::{Expr, FramePath, PlanPose, PlanValue};
+use crate::types::Kind;
+use crate::units::{find_unit, Dim};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+use std::collections::HashMap;
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum RtValue {
+    Bool(bool),
+    Count(u64),
+    Number(f64),
+    Text(String),
+    Quantity {
+        value: f64,
+        dim: Dim,
+    },
+    Pose {
+        pose: Isometry3<f64>,
+        frame: Option<Frame>,
+    },
+    Point {
+        point: Point3<f64>,
+        frame: Option<Frame>,
+    },
+    /// x, y, z (mm), roll, pitch, yaw (deg).
+    Offset([f64; 6]),
+    Tuple(Vec<RtValue>),
+    List(Vec<RtValue>),
+    Entity {
+        kind: Kind,
+        name: String,
+    },
+    /// A decoded QR code and where to pick it, in its zone's frame.
+    Detection {
+        label: String,
+        pose: Isometry3<f64>,
+        frame: Frame,
+    },
+    Filter(f64),
+}
+
+impl RtValue {
+    pub fn describe(&self) -> String {
+        match self {
+            RtValue::Bool(b) => b.to_string(),
+            RtValue::Count(n) => n.to_string(),
+            RtValue::Number(x) => crate::units::format_float(*x),
+            RtValue::Text(t) => t.clone(),
+            RtValue::Quantity { value, dim } => {
+                let unit = dim.canonical_unit();
+                let shown = if *dim == Dim::FORCE { value / 1000.0 } else { *value };
+                format!("{} {unit}", crate::units::format_float(shown))
+            }
+            RtValue::Pose { pose, frame } => {
+                let t = pose.translation.vector;
+                let (r, p, y) = pose.rotation.euler_angles();
+                let frame = frame.as_ref().map(|f| format!(" in {f}")).unwrap_or_default();
+                format!(
+                    "pose(x: {:.2} mm, y: {:.2} mm, z: {:.2} mm, roll: {:.2} deg, pitch: {:.2} deg, yaw: {:.2} deg){frame}",
+                    t.x,
+                    t.y,
+                    t.z,
+                    r.to_degrees(),
+                    p.to_degrees(),
+                    y.to_degrees()
+                )
+            }
+            RtValue::Point { point, frame } => {
+                let frame = frame.as_ref().map(|f| format!(" in {f}")).unwrap_or_default();
+                format!("({:.2}, {:.2}, {:.2}) mm{frame}", point.x, point.y, point.z)
+            }
+            RtValue::Offset(o) => format!("offset({:?})", o),
+            RtValue::Tuple(items) | RtValue::List(items) => {
+                let parts: Vec<String> = items.iter().map(RtValue::describe).collect();
+                format!("[{}]", parts.join(", "))
+            }
+            RtValue::Entity { name, .. } => name.clone(),
+            RtValue::Detection { label, .. } => format!("QR \"{label}\""),
+            RtValue::Filter(k) => format!("iqr({k})"),
+        }
+    }
+
+    fn as_f64(&self) -> Option<f64> {
+        match self {
+            RtValue::Count(n) => Some(*n as f64),
+            RtValue::Number(x) => Some(*x),
+            RtValue::Quantity { value, .. } => Some(*value),
+            _ => None,
+        }
+    }
+}
+
+/// Converts a plan constant.
+pub fn from_plan(value: &PlanValue) -> RtValue {
+    match value {
+        PlanValue::Bool { value } => RtValue::Bool(*value),
+        PlanValue::Text { value } => RtValue::Text(value.clone()),
+        PlanValue::Count { value } => RtValue::Count(*value),
+        PlanValue::Number { value } => RtValue::Number(*value),
+        PlanValue::Quantity { value, unit } => match find_unit(unit) {
+            Some(u) => RtValue::Quantity { value: value * u.factor.0 as f64 / u.factor.1 as f64, dim: u.dim },
+            None => RtValue::Quantity { value: *value, dim: Dim::NONE },
+        },
+        PlanValue::Pose { pose } => RtValue::Pose { pose: plan_pose(pose), frame: pose.frame.clone() },
+        PlanValue::Point { x, y, z, frame } => RtValue::Point { point: Point3::new(*x, *y, *z), frame: frame.clone() },
+        PlanValue::Offset { x, y, z, roll, pitch, yaw } => RtValue::Offset([*x, *y, *z, *roll, *pitch, *yaw]),
+        PlanValue::Tuple { items } => RtValue::Tuple(items.iter().map(from_plan).collect()),
+        PlanValue::List { items } => RtValue::List(items.iter().map(from_plan).collect()),
+        PlanValue::Entity { kind, name } => RtValue::Entity { kind: *kind, name: name.clone() },
+        PlanValue::Filter { iqr } => RtValue::Filter(*iqr),
+    }
+}
+
+pub fn plan_pose(p: &PlanPose) -> Isometry3<f64> {
+    isometry(p.x, p.y, p.z, p.roll, p.pitch, p.yaw)
+}
+
+/// mm and degrees, rotation R = Rz(yaw)·Ry(pitch)·Rx(roll).
+pub fn isometry(x: f64, y: f64, z: f64, roll: f64, pitch: f64, yaw: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(roll.to_radians(), pitch.to_radians(), yaw.to_radians()),
+    )
+}
+
+/// `pose + offset`: translation along the frame's axes, rotation after the pose's own.
+pub fn apply_offset(pose: &Isometry3<f64>, offset: &[f64; 6], sign: f64) -> Isometry3<f64> {
+    let delta = UnitQuaternion::from_euler_angles(
+        (sign * offset[3]).to_radians(),
+        (sign * offset[4]).to_radians(),
+        (sign * offset[5]).to_radians(),
+    );
+    let t = pose.translation.vector + nalgebra::Vector3::new(offset[0], offset[1], offset[2]) * sign;
+    Isometry3::from_parts(Translation3::from(t), pose.rotation * delta)
+}
+
+/// Where evaluation looks things up.
+pub struct Scope<'a> {
+    pub lab: &'a Lab,
+    pub params: &'a HashMap<String, RtValue>,
+    pub vars: &'a HashMap<String, RtValue>,
+    pub zone_empty: &'a HashMap<String, bool>,
+}
+
+pub type EvalResult = Result<RtValue, String>;
+
+impl Scope<'_> {
+    pub fn eval(&self, expr: &Expr) -> EvalResult {
+        match expr {
+            Expr::Const { value } => Ok(from_plan(value)),
+            Expr::Param { name } => self.params.get(name).cloned().ok_or_else(|| format!("parameter `{name}` has no value")),
+            Expr::Var { name } => self.vars.get(name).cloned().ok_or_else(|| format!("`{name}` has no value yet")),
+            Expr::Entity { kind, name } => Ok(RtValue::Entity { kind: *kind, name: name.clone() }),
+            Expr::Member { base, member } => {
+                let base = self.eval(base)?;
+                self.member(&base, member)
+            }
+            Expr::Index { base, index } => {
+                let base = self.eval(base)?;
+                let index = self.eval(index)?;
+                self.index(&base, &index)
+            }
+            Expr::Call { function, args } => self.call(function, args),
+            Expr::List { items } => Ok(RtValue::List(items.iter().map(|i| self.eval(i)).collect::<Result<Vec<_>, _>>()?)),
+            Expr::Tuple { items, unit } => {
+                let values = items.iter().map(|i| self.eval(i)).collect::<Result<Vec<_>, _>>()?;
+                let Some(unit) = unit.as_deref().and_then(find_unit) else { return Ok(RtValue::Tuple(values)) };
+                let numbers: Vec<f64> =
+                    values.iter().filter_map(RtValue::as_f64).map(|v| unit.apply(crate::units::Num::Float(v)).to_f64()).collect();
+                if unit.dim == Dim::LENGTH && numbers.len() == 3 {
+                    return Ok(RtValue::Point { point: Point3::new(numbers[0], numbers[1], numbers[2]), frame: None });
+                }
+                Ok(RtValue::Tuple(numbers.into_iter().map(|v| RtValue::Quantity { value: v, dim: unit.dim }).collect()))
+            }
+            Expr::Unary { op, operand } => {
+                let v = self.eval(operand)?;
+                match (op.as_str(), v) {
+                    ("not", RtValue::Bool(b)) => Ok(RtValue::Bool(!b)),
+                    ("-", RtValue::Count(n)) => Ok(RtValue::Number(-(n as f64))),
+                    ("-", RtValue::Number(x)) => Ok(RtValue::Number(-x)),
+                    ("-", RtValue::Quantity { value, dim }) => Ok(RtValue::Quantity { value: -value, dim }),
+                    ("-", RtValue::Offset(o)) => Ok(RtValue::Offset(o.map(|v| -v))),
+                    (op, v) => Err(format!("cannot apply `{op}` to {}", v.describe())),
+                }
+            }
+            Expr::Binary { op, lhs, rhs } => {
+                let l = self.eval(lhs)?;
+                // `and` and `or` do not evaluate what they do not need.
+                match (op.as_str(), &l) {
+                    ("and", RtValue::Bool(false)) => return Ok(RtValue::Bool(false)),
+                    ("or", RtValue::Bool(true)) => return Ok(RtValue::Bool(true)),
+                    _ => {}
+                }
+                let r = self.eval(rhs)?;
+                binary(op, &l, &r)
+            }
+            Expr::InFrame { value, frame } => {
+                let frame = self.frame(frame)?;
+                match self.eval(value)? {
+                    RtValue::Pose { pose, .. } => Ok(RtValue::Pose { pose, frame: Some(frame) }),
+                    RtValue::Point { point, .. } => Ok(RtValue::Point { point, frame: Some(frame) }),
+                    other => Err(format!("{} has no frame", other.describe())),
+                }
+            }
+        }
+    }
+
+    pub fn frame(&self, path: &FramePath) -> Result<Frame, String> {
+        match path {
+            FramePath::Known { frame } => Ok(frame.clone()),
+            FramePath::Of { base, member } => match (self.eval(base)?, member.as_deref()) {
+                (RtValue::Entity { kind: Kind::Station, name }, Some("inst")) => Ok(Frame::Inst(name)),
+                (RtValue::Entity { kind: Kind::Station, name }, Some("marker")) => Ok(Frame::Marker(name)),
+                (RtValue::Entity { kind: Kind::Arm, name }, Some("base")) => Ok(Frame::ArmBase(name)),
+                (RtValue::Entity { kind: Kind::Arm, name }, Some("tool")) => Ok(Frame::ArmTool(name)),
+                (RtValue::Entity { kind: Kind::Camera, name }, None) => Ok(Frame::Camera(name)),
+                (other, member) => {
+                    Err(format!("{}{} is not a frame", other.describe(), member.map(|m| format!(".{m}")).unwrap_or_default()))
+                }
+            },
+        }
+    }
+
+    fn member(&self, base: &RtValue, member: &str) -> EvalResult {
+        let pose = |p: &crate::model::Pose| RtValue::Pose { pose: p.isometry(), frame: Some(p.frame.clone()) };
+        match (base, member) {
+            (RtValue::Entity { kind: Kind::Station, name }, "handover") => {
+                let station = self.lab.station(name).ok_or_else(|| format!("no station `{name}`"))?;
+                let handover = station.handover.as_ref().ok_or_else(|| format!("station `{name}` has no handover"))?;
+                Ok(RtValue::Pose { pose: handover.isometry(), frame: Some(Frame::Inst(name.clone())) })
+            }
+            (RtValue::Entity { kind: Kind::Station, name }, "at") => {
+                self.lab.station(name).and_then(|s| s.at.as_ref()).map(pose).ok_or_else(|| format!("station `{name}` has no nominal pose"))
+            }
+            (RtValue::Entity { kind: Kind::Storage, name }, "at") => {
+                self.lab.storage(name).map(|s| pose(&s.at)).ok_or_else(|| format!("no storage `{name}`"))
+            }
+            (RtValue::Entity { kind: Kind::Zone, name }, "empty") => Ok(RtValue::Bool(self.zone_empty.get(name).copied().unwrap_or(false))),
+            (RtValue::Entity { kind: Kind::Zone, name }, "observe") => {
+                self.lab.zone(name).map(|z| pose(&z.observe)).ok_or_else(|| format!("no zone `{name}`"))
+            }
+            (RtValue::Entity { kind: Kind::Arm, name }, "home") => {
+                self.lab.arm(name).and_then(|a| a.home.as_ref()).map(pose).ok_or_else(|| format!("arm `{name}` has no home"))
+            }
+            (RtValue::Entity { kind: Kind::Arm, name }, "mount") => {
+                self.lab.arm(name).and_then(|a| a.mount.as_ref()).map(pose).ok_or_else(|| format!("arm `{name}` has no mount"))
+            }
+            (RtValue::Entity { kind: Kind::Scanner, name }, "button") => Ok(RtValue::Entity { kind: Kind::Button, name: name.clone() }),
+            (RtValue::Detection { label, .. }, "label") => Ok(RtValue::Text(label.clone())),
+            (RtValue::Detection { pose, frame, .. }, "pose") => Ok(RtValue::Pose { pose: *pose, frame: Some(frame.clone()) }),
+            (RtValue::List(items), "count") => Ok(RtValue::Count(items.len() as u64)),
+            (RtValue::List(items), "empty") => Ok(RtValue::Bool(items.is_empty())),
+            (base, member) => Err(format!("{} has no `{member}`", base.describe())),
+        }
+    }
+
+    fn index(&self, base: &RtValue, index: &RtValue) -> EvalResult {
+        match (base, index) {
+            (RtValue::Entity { kind: Kind::Bins, name }, RtValue::Text(label)) => {
+                let bins = self.lab.bins(name).ok_or_else(|| format!("no bins `{name}`"))?;
+                let (_, pose) = bins
+                    .entries
+                    .iter()
+                    .find(|(l, _)| l == label)
+                    .ok_or_else(|| format!("bins `{name}` have no bin for the label \"{label}\""))?;
+                Ok(RtValue::Pose { pose: pose.isometry(), frame: Some(pose.frame.clone()) })
+            }
+            (RtValue::List(items), RtValue::Count(i)) => {
+                items.get(*i as usize).cloned().ok_or_else(|| format!("index {i} is past the end of a list of {}", items.len()))
+            }
+            (base, index) => Err(format!("cannot index {} with {}", base.describe(), index.describe())),
+        }
+    }
+
+    fn call(&self, function: &str, args: &[crate::plan::Arg]) -> EvalResult {
+        match function {
+            "pose" | "offset" => {
+                let mut values = [0.0f64; 6];
+                for arg in args {
+                    let slot = match arg.name.as_deref() {
+                        Some("x") => 0,
+                        Some("y") => 1,
+                        Some("z") => 2,
+                        Some("roll") => 3,
+                        Some("pitch") => 4,
+                        Some("yaw") => 5,
+                        other => return Err(format!("`{function}` has no argument {other:?}")),
+                    };
+                    values[slot] = self.eval(&arg.value)?.as_f64().ok_or_else(|| format!("`{function}` takes quantities"))?;
+                }
+                if function == "pose" {
+                    Ok(RtValue::Pose { pose: isometry(values[0], values[1], values[2], values[3], values[4], values[5]), frame: None })
+                } else {
+                    Ok(RtValue::Offset(values))
+                }
+            }
+            "iqr" => {
+                let k = args.first().map(|a| self.eval(&a.value)).transpose()?.and_then(|v| v.as_f64()).ok_or("`iqr` takes a factor")?;
+                Ok(RtValue::Filter(k))
+            }
+            other => Err(format!("unknown function `{other}`")),
+        }
+    }
+}
+
+fn binary(op: &str, l: &RtValue, r: &RtValue) -> EvalResult {
+    use RtValue::*;
+    let number = |x: f64| if x >= 0.0 && x.fract() == 0.0 && x < 9.0e15 { Count(x as u64) } else { Number(x) };
+    Ok(match (op, l, r) {
+        ("and", Bool(a), Bool(b)) => Bool(*a && *b),
+        ("or", Bool(a), Bool(b)) => Bool(*a || *b),
+        ("+", Text(a), Text(b)) => Text(format!("{a}{b}")),
+        ("+" | "-", Pose { pose, frame }, Offset(o)) => {
+            Pose { pose: apply_offset(pose, o, if op == "+" { 1.0 } else { -1.0 }), frame: frame.clone() }
+        }
+        ("+" | "-", Point { point, frame }, Offset(o)) => {
+            let s = if op == "+" { 1.0 } else { -1.0 };
+            Point { point: Point3::new(point.x + s * o[0], point.y + s * o[1], point.z + s * o[2]), frame: frame.clone() }
+        }
+        ("+" | "-", Offset(a), Offset(b)) => {
+            let s = if op == "+" { 1.0 } else { -1.0 };
+            let mut out = [0.0; 6];
+            for i in 0..6 {
+                out[i] = a[i] + s * b[i];
+            }
+            Offset(out)
+        }
+        ("==", a, b) => Bool(equal(a, b)),
+        ("!=", a, b) => Bool(!equal(a, b)),
+        (op, a, b) => {
+            let (Some(x), Some(y)) = (a.as_f64(), b.as_f64()) else {
+                return Err(format!("cannot apply `{op}` to {} and {}", a.describe(), b.describe()));
+            };
+            let dim_of = |v: &RtValue| match v {
+                Quantity { dim, .. } => *dim,
+                _ => Dim::NONE,
+            };
+            let (da, db) = (dim_of(a), dim_of(b));
+            let quantity = |value: f64, dim: Dim| if dim.is_none() { number(value) } else { Quantity { value, dim } };
+            match op {
+                "+" => quantity(x + y, da),
+                "-" => match (a, b) {
+                    (Count(_), Count(_)) => Number(x - y),
+                    _ => quantity(x - y, da),
+                },
+                "*" => quantity(x * y, da.times(db)),
+                "/" => {
+                    if y == 0.0 {
+                        return Err("division by zero".to_string());
+                    }
+                    quantity(x / y, da.per(db))
+                }
+                "<" => Bool(x < y),
+                "<=" => Bool(x <= y),
+                ">" => Bool(x > y),
+                ">=" => Bool(x >= y),
+                other => return Err(format!("unknown operator `{other}`")),
+            }
+        }
+    })
+}
+
+fn equal(a: &RtValue, b: &RtValue) -> bool {
+    match (a.as_f64(), b.as_f64()) {
+        (Some(x), Some(y)) => (x - y).abs() <= 1e-9 * x.abs().max(y.abs()).max(1.0),
+        _ => a == b,
+    }
+}

@@ -1,0 +1,162 @@
+//! `labflow dry-run`: a plan against the simulated lab, printed for people or as JSON.
+
+use labflow_interpreter::dryrun::{DryRun, MonteCarlo};
+use std::fmt::Write;
+
+/// `1:15:03` or `12:05` or `4.2 s`.
+pub fn clock(seconds: f64) -> String {
+    if seconds < 60.0 {
+        return format!("{seconds:.1} s");
+    }
+    let total = seconds.round() as u64;
+    let (h, m, s) = (total / 3600, (total / 60) % 60, total % 60);
+    if h > 0 {
+        format!("{h}:{m:02}:{s:02}")
+    } else {
+        format!("{m}:{s:02}")
+    }
+}
+
+pub fn render_run(result: &DryRun, timeline: bool) -> String {
+    let mut out = String::new();
+    if timeline && !result.run.timeline.is_empty() {
+        let _ = writeln!(out, "{:>5}  {:>9}  {:>9}  {:<13} {:<28} line", "step", "start", "takes", "what", "devices");
+        for entry in &result.run.timeline {
+            let _ = writeln!(
+                out,
+                "{:>5}  {:>9}  {:>9}  {:<13} {:<28} {}",
+                entry.step,
+                clock(entry.start),
+                clock(entry.duration),
+                entry.kind,
+                entry.devices,
+                entry.line
+            );
+        }
+        let _ = writeln!(out);
+    }
+    for log in &result.run.logs {
+        let _ = writeln!(out, "[{}] step {}: {}", clock(log.time), log.step, log.text);
+    }
+    if !result.run.logs.is_empty() {
+        let _ = writeln!(out);
+    }
+    let _ = writeln!(out, "predicted duration: {} ({} steps, seed {})", clock(result.run.duration), result.run.steps, result.seed);
+    if !result.world.placements.is_empty() {
+        let ok = result.world.placements.iter().filter(|p| p.within_tolerance).count();
+        let _ = writeln!(out, "placements: {ok} of {} within tolerance", result.world.placements.len());
+        for p in &result.world.placements {
+            let _ = writeln!(
+                out,
+                "  {:<14} {:>6.2} mm {:>6.2} deg  {}",
+                p.station,
+                p.position_error,
+                p.angle_error,
+                if p.within_tolerance { "ok" } else { "OUT OF TOLERANCE" }
+            );
+        }
+    }
+    if !result.world.picks.is_empty() {
+        let held = result.world.picks.iter().filter(|p| p.held).count();
+        let errors: Vec<f64> = result.world.picks.iter().filter(|p| p.held).map(|p| p.error).collect();
+        let (mean, sd) = mean_sd(&errors);
+        let _ = writeln!(out, "picks: {held} of {} held; position error {mean:.2} ± {sd:.2} mm", result.world.picks.len());
+    }
+    if !result.world.sorted.is_empty() {
+        let correct = result.world.sorted.iter().filter(|s| s.correct).count();
+        let _ = writeln!(out, "sorted: {correct} of {} into the right bin", result.world.sorted.len());
+    }
+    for (zone, left) in &result.world.left_on_zones {
+        if *left > 0 {
+            let _ = writeln!(out, "left on `{zone}`: {left}");
+        }
+    }
+    if result.run.retries > 0 || result.run.recovered > 0 {
+        let _ = writeln!(out, "retries: {}, recovered failures: {}", result.run.retries, result.run.recovered);
+    }
+    for (kind, step) in &result.world.faults {
+        let _ = writeln!(out, "injected fault: {kind} (during step {step})");
+    }
+    for warning in &result.warnings {
+        let _ = writeln!(out, "warning: {warning}");
+    }
+    match &result.run.failure {
+        Some(f) => {
+            let _ = writeln!(
+                out,
+                "FAILED at step {} (`{}`, {}:{}): {}; every device was stopped",
+                f.step, f.kind, f.location.file, f.location.line, f.reason
+            );
+        }
+        None => {
+            let _ = writeln!(out, "{}", if result.success { "success" } else { "finished, with placements or picks out of tolerance" });
+        }
+    }
+    out
+}
+
+pub fn render_monte_carlo(mc: &MonteCarlo) -> String {
+    let mut out = String::new();
+    let pct = |x: f64| format!("{:.1}%", x * 100.0);
+    let _ = writeln!(
+        out,
+        "{} runs: {} successful ({}, 95% interval {} to {})",
+        mc.runs,
+        mc.successful_runs,
+        pct(mc.run_rate),
+        pct(mc.run_interval.0),
+        pct(mc.run_interval.1)
+    );
+    if mc.placements > 0 {
+        let _ = writeln!(
+            out,
+            "placements: {} within tolerance of {} ({}, 95% interval {} to {})",
+            (mc.placement_rate * mc.placements as f64).round(),
+            mc.placements,
+            pct(mc.placement_rate),
+            pct(mc.placement_interval.0),
+            pct(mc.placement_interval.1)
+        );
+        let _ = writeln!(
+            out,
+            "  {:<14} {:>7} {:>17}  {:>8} {:>8} {:>8}  {:>8} {:>8}",
+            "station", "success", "95% interval", "mean mm", "p95 mm", "max mm", "mean deg", "p95 deg"
+        );
+        for (station, s) in &mc.stations {
+            let _ = writeln!(
+                out,
+                "  {:<14} {:>7} {:>8}-{:<8}  {:>8.2} {:>8.2} {:>8.2}  {:>8.2} {:>8.2}",
+                station,
+                pct(s.rate),
+                pct(s.interval.0),
+                pct(s.interval.1),
+                s.mean_mm,
+                s.p95_mm,
+                s.max_mm,
+                s.mean_deg,
+                s.p95_deg
+            );
+        }
+    }
+    for (kind, n) in &mc.failures {
+        let _ = writeln!(out, "runs stopped by {kind}: {n}");
+    }
+    let _ = writeln!(
+        out,
+        "predicted duration: mean {}, from {} to {}",
+        clock(mc.duration_mean),
+        clock(mc.duration_min),
+        clock(mc.duration_max)
+    );
+    out
+}
+
+fn mean_sd(values: &[f64]) -> (f64, f64) {
+    if values.is_empty() {
+        return (0.0, 0.0);
+    }
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    (mean, var.sqrt())
+}
