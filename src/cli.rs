@@ -233,6 +233,7 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
         return EXIT_USAGE;
     }
     if request.runs == 1 {
+        options.interruptible = true;
         let result = dryrun::dry_run(&plan, &options);
         match request.format {
             Format::Json => println!("{}", serde_json::to_string_pretty(&result).unwrap_or_default()),

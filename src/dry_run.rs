@@ -141,6 +141,9 @@ pub fn render_monte_carlo(mc: &MonteCarlo) -> String {
     for (kind, n) in &mc.failures {
         let _ = writeln!(out, "runs stopped by {kind}: {n}");
     }
+    for (kind, n) in &mc.recovered {
+        let _ = writeln!(out, "failures handled by `recover`: {kind}: {n}");
+    }
     let _ = writeln!(
         out,
         "predicted duration: mean {}, from {} to {}",

@@ -51,9 +51,9 @@ lab cell {
     at: pose(x: 600 mm) in world
     marker: aruco(id: 1, size: 30 mm, dict: "4x4_50")
     touch in marker {
-      top: (10, 10, 0) mm, (50, 10, 0) mm, (30, 50, 0) mm
-      front: (10, -5, -15) mm, (50, -5, -15) mm
-      side: (65, 20, -15) mm
+      top: (10, 10, 0) mm, (90, 10, 0) mm, (50, 80, 0) mm
+      front: (10, -5, -20) mm, (90, -5, -20) mm
+      side: (105, 40, -20) mm
     }
     handover: pose(x: -60 mm, y: -100 mm) in inst
   }
@@ -314,6 +314,18 @@ fn arm_models_carry_their_published_reach() {
         assert!(checked.diagnostics.is_empty());
         assert_eq!(checked.lab.arms[0].reach, reach, "{model}");
     }
+}
+
+#[test]
+fn a_touch_layout_that_cannot_meet_the_tolerance_warns_with_the_figure() {
+    let cramped = MOBILE
+        .replace("(90, 10, 0) mm, (50, 80, 0) mm", "(14, 10, 0) mm, (12, 14, 0) mm")
+        .replace("(90, -5, -20) mm", "(14, -5, -20) mm")
+        .replace("(105, 40, -20) mm", "(16, 12, -20) mm");
+    let checked = labflow_interpreter::check("t.lab", &with(&cramped, VISIT_A), None, &NoFiles);
+    let codes: Vec<&str> = checked.diagnostics.iter().map(|d| d.code).collect();
+    assert_eq!(codes, ["W0308"], "{:?}", checked.diagnostics);
+    assert!(checked.diagnostics[0].message.contains("predicted to place within"), "{}", checked.diagnostics[0].message);
 }
 
 // --- 6. recovery coverage ----------------------------------------------------------------------

@@ -164,8 +164,9 @@ pub struct Arm {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Tool {
-    /// A touch probe with a spherical tip: tip diameter and stem length, mm.
-    Probe { tip: f64, stem: f64 },
+    /// A touch probe with a spherical tip: tip diameter and stem length, mm, and the standard
+    /// deviation of a contact, mm (what the checker predicts localization errors from).
+    Probe { tip: f64, stem: f64, noise: f64 },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -29,9 +29,9 @@ lab simo_lab {
     dock: "pipetting", at: pose(x: 600 mm) in world
     marker: aruco(id: 11, size: 30 mm, dict: "4x4_50")
     touch in marker {
-      top: (10, 10, 0) mm, (50, 10, 0) mm, (30, 50, 0) mm
-      front: (10, -5, -15) mm, (50, -5, -15) mm
-      side: (65, 20, -15) mm
+      top: (10, 10, 0) mm, (90, 10, 0) mm, (50, 80, 0) mm
+      front: (10, -5, -20) mm, (90, -5, -20) mm
+      side: (105, 40, -20) mm
     }
     handover: pose(x: -60 mm, y: -140 mm, z: 12 mm) in inst
   }

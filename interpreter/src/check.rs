@@ -167,6 +167,8 @@ pub struct Checker<'a> {
     out_of_fuel: bool,
     /// For each enclosing handler, innermost last: the join of the states its failures leave.
     collectors: Vec<Option<State>>,
+    /// Station and arm pairs whose touch localization error was already predicted.
+    predicted: std::collections::HashSet<(usize, usize)>,
 }
 
 impl<'a> Checker<'a> {
@@ -182,6 +184,7 @@ impl<'a> Checker<'a> {
             fuel,
             out_of_fuel: false,
             collectors: Vec::new(),
+            predicted: std::collections::HashSet::new(),
         }
     }
 
@@ -905,9 +908,52 @@ impl<'a> Checker<'a> {
                 .with_hint(format!("`goto {name}` first")),
             );
         }
+        if has("touch") {
+            if let Some(a) = arm_index {
+                self.predict_touch(station, a, strategy_span);
+            }
+        }
         self.may_fail("localize", span, state.clone());
         state.localized[station] = FRESH;
         state
+    }
+
+    /// Warns when the touch layout cannot meet the station's tolerance: the contact noise of the
+    /// arm's probe, propagated through the fit by a quick seeded Monte Carlo, gives the 95th
+    /// percentile of the handover error. Each station and arm is predicted once.
+    fn predict_touch(&mut self, station: usize, arm: usize, span: Span) {
+        if !self.predicted.insert((station, arm)) {
+            return;
+        }
+        let model = &self.lab.stations[station];
+        let (Some(Tool::Probe { tip, noise, .. }), Some(layout)) = (&self.lab.arms[arm].tool, crate::exec::touch_layout(model)) else {
+            return;
+        };
+        let handover = model.handover.as_ref().map(|h| h.isometry()).unwrap_or_else(nalgebra::Isometry3::identity);
+        let tolerance = model.tolerance.clone().unwrap_or(crate::model::Tolerance { position: 1.5, angle: None });
+        let Ok(prediction) = labflow_drivers::geometry::predict_handover_error(&layout, tip / 2.0, &handover, *noise, 200, 0x7ac4) else {
+            return;
+        };
+        let position_bad = prediction.position_95 > tolerance.position;
+        let angle_bad = tolerance.angle.is_some_and(|a| prediction.angle_95 > a);
+        if position_bad || angle_bad {
+            let angle = tolerance.angle.map(|a| format!(", {} deg", fmt(a))).unwrap_or_default();
+            self.diagnostics.push(
+                Diagnostic::warning(
+                    "W0308",
+                    format!(
+                        "touching `{}` is predicted to place within {} mm and {} deg (95%), outside its tolerance of {} mm{angle}",
+                        model.name,
+                        fmt2(prediction.position_95),
+                        fmt2(prediction.angle_95),
+                        fmt(tolerance.position)
+                    ),
+                    span,
+                    format!("with {} mm contact noise", fmt2(*noise)),
+                )
+                .with_hint("spread the touch points further apart on larger faces, bring the handover closer to the touched corner, or use a more precise probe"),
+            );
+        }
     }
 
     fn action(&mut self, target: &ast::Path, mut state: State) -> State {
@@ -1467,6 +1513,10 @@ fn hold_words(hold: &Hold) -> String {
 
 fn fmt(value: f64) -> String {
     crate::units::format_float((value * 10.0).round() / 10.0)
+}
+
+fn fmt2(value: f64) -> String {
+    crate::units::format_float((value * 100.0).round() / 100.0)
 }
 
 /// Zones whose `.empty` a condition reads.

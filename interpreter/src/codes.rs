@@ -214,6 +214,13 @@ pub const CODES: &[CodeDoc] = &[
         "Declare the base, or the station's `dock`.",
     ),
     doc(
+        "W0308",
+        "touch layout cannot meet the tolerance",
+        "The station's touch points, with the probe's contact noise (σ 0.1 mm unless the probe gives `noise:`), are predicted to place the plate outside the station's tolerance 5 % of the time or more. The prediction propagates the noise through the least-squares fit by a seeded Monte Carlo of 200 samples; points close together, nearly collinear, or a handover far from the touched corner make it worse.",
+        "touch in marker { top: (0, 0, 0) mm, (5, 0, 0) mm, (2, 4, 0) mm ... }",
+        "Spread the points over the faces, bring the handover closer to the corner, or use a more precise probe.",
+    ),
+    doc(
         "E0309",
         "camera does not watch the zone",
         "`scan ... on ZONE with CAMERA` names a camera other than the one the zone declares; its homography would map the wrong image.",

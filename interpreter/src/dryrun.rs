@@ -15,6 +15,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 pub struct DryRunOptions {
     pub sim: SimConfig,
     pub exec: ExecOptions,
+    /// Stop the run (and every simulated device) on Ctrl-C.
+    pub interruptible: bool,
 }
 
 /// One dry-run: what the executor did and what the simulated world saw.
@@ -23,14 +25,15 @@ pub struct DryRun {
     pub seed: u64,
     pub run: RunReport,
     pub world: SimReport,
-    /// Every placement within its station's tolerance and no unhandled failure.
+    /// The protocol did all it set out to: no failure stopped it or sent it into a `recover`
+    /// block, and every placement and pick was within tolerance.
     pub success: bool,
     pub warnings: Vec<String>,
 }
 
 /// Runs the plan once against a simulated lab built from its own lab description.
 pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_time().start_paused(true).build();
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().start_paused(true).build();
     let runtime = match runtime {
         Ok(rt) => rt,
         Err(e) => {
@@ -48,11 +51,23 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
     };
     let sim = SimLab::new(&plan.lab, options.sim.clone());
     let run = runtime.block_on(async {
-        let executor = Executor::new(plan, &sim.devices, options.exec.clone()).with_progress(sim.step_started.clone());
+        let mut exec = options.exec.clone();
+        if options.interruptible {
+            let cancel = exec.cancel.get_or_insert_with(Default::default).clone();
+            tokio::spawn(async move {
+                if tokio::signal::ctrl_c().await.is_ok() {
+                    cancel.notify_one();
+                }
+            });
+        }
+        let executor = Executor::new(plan, &sim.devices, exec).with_progress(sim.step_started.clone());
         executor.run().await
     });
     let world = sim.report();
-    let success = run.failure.is_none() && world.placements.iter().all(|p| p.within_tolerance) && world.picks.iter().all(|p| p.held);
+    let success = run.failure.is_none()
+        && run.recovered == 0
+        && world.placements.iter().all(|p| p.within_tolerance)
+        && world.picks.iter().all(|p| p.held);
     let mut warnings = Vec::new();
     for (arm, fraction) in &run.reach_used {
         if *fraction > 0.95 {
@@ -96,6 +111,8 @@ pub struct MonteCarlo {
     pub stations: BTreeMap<String, StationStats>,
     /// Runs stopped by an unhandled failure, by failure kind.
     pub failures: BTreeMap<String, usize>,
+    /// Failures `recover` blocks handled, by kind.
+    pub recovered: BTreeMap<String, usize>,
     /// Predicted duration, s: mean, smallest, largest.
     pub duration_mean: f64,
     pub duration_min: f64,
@@ -140,12 +157,16 @@ pub fn summarize(results: &[DryRun]) -> MonteCarlo {
     let successful_runs = results.iter().filter(|r| r.success).count();
     let mut per_station: BTreeMap<String, Vec<(f64, f64, bool)>> = BTreeMap::new();
     let mut failures: BTreeMap<String, usize> = BTreeMap::new();
+    let mut recovered: BTreeMap<String, usize> = BTreeMap::new();
     for result in results {
         for p in &result.world.placements {
             per_station.entry(p.station.clone()).or_default().push((p.position_error, p.angle_error, p.within_tolerance));
         }
         if let Some(f) = &result.run.failure {
             *failures.entry(f.failure.clone()).or_default() += 1;
+        }
+        for kind in &result.run.recovered_failures {
+            *recovered.entry(kind.clone()).or_default() += 1;
         }
     }
     let mut stations = BTreeMap::new();
@@ -185,6 +206,7 @@ pub fn summarize(results: &[DryRun]) -> MonteCarlo {
         placement_interval: wilson(all_ok, all),
         stations,
         failures,
+        recovered,
         duration_mean: mean(&durations),
         duration_min: if durations.is_empty() { 0.0 } else { durations.iter().copied().fold(f64::INFINITY, f64::min) },
         duration_max: durations.iter().copied().fold(0.0, f64::max),

@@ -35,6 +35,9 @@ pub const ARUCO_DICTIONARIES: &[&str] = &[
     "apriltag_36h11",
 ];
 
+/// The standard deviation of a touch contact when the probe does not say, mm.
+pub const DEFAULT_TOUCH_NOISE: f64 = 0.1;
+
 /// How names resolve inside the lab block and model declarations.
 pub struct LabNames<'a> {
     pub symbols: &'a Symbols,
@@ -1176,7 +1179,8 @@ impl LabBuilder<'_> {
                     self.error("E0205", "the probe tip must be larger than zero", contents.span("tip").unwrap_or(span), "not positive");
                     return None;
                 }
-                Some(FieldValue::Tool(model::Tool::Probe { tip, stem: contents.quantity("stem").unwrap_or(0.0) }))
+                let noise = contents.quantity("noise").unwrap_or(DEFAULT_TOUCH_NOISE);
+                Some(FieldValue::Tool(model::Tool::Probe { tip, stem: contents.quantity("stem").unwrap_or(0.0), noise }))
             }
             "fingers" => {
                 Some(FieldValue::Gripper(model::Gripper::Fingers { open: contents.quantity("open")?, force: contents.quantity("force") }))

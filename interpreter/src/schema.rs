@@ -364,6 +364,7 @@ pub fn struct_fields(kind: &str) -> Option<&'static [FieldSpec]> {
     const PROBE: &[FieldSpec] = &[
         required("tip", LENGTH, "Diameter of the spherical tip."),
         field("stem", LENGTH, "Length of the stem from the flange to the tip centre."),
+        field("noise", LENGTH, "Standard deviation of a contact point (default 0.1 mm)."),
     ];
     const FINGERS: &[FieldSpec] = &[required("open", LENGTH, "Opening width."), field("force", FORCE, "Grip force.")];
     const VACUUM: &[FieldSpec] = &[required("output", FieldTy::Count, "The digital output that switches the vacuum.")];

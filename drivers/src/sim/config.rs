@@ -23,6 +23,9 @@ pub struct SimConfig {
     pub touch_sigma_mm: f64,
     /// Standard deviation of where an arm ends up, mm (repeatability).
     pub arm_sigma_mm: f64,
+    /// How far each arm's true mount is from its declared one: ±mm per axis (the cell's
+    /// calibration). Two arms working together see the difference of theirs.
+    pub mount_mm: f64,
     /// Standard deviation of a QR corner, pixels.
     pub qr_pixel_sigma: f64,
     /// The hand-held scanner: standard deviation of a marker-based pose, mm, and the share of
@@ -56,6 +59,7 @@ impl Default for SimConfig {
             marker_deg: 1.0,
             touch_sigma_mm: 0.1,
             arm_sigma_mm: 0.05,
+            mount_mm: 0.5,
             qr_pixel_sigma: 0.5,
             scanner_sigma_mm: 1.8,
             scanner_outliers: 0.05,

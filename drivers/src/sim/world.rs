@@ -93,6 +93,8 @@ pub struct World {
     disturbance: HashMap<String, Isometry3<f64>>,
     /// Each landmark's true pose relative to its declared one (markers are placed by hand).
     landmarks: HashMap<(String, u32), Isometry3<f64>>,
+    /// Each arm's true mount relative to its declared one.
+    mounts: HashMap<String, Isometry3<f64>>,
     /// The station whose dock the base is at, and the base's pose error there (true base pose in
     /// the ideal docked base pose).
     pub base_at: Option<String>,
@@ -121,6 +123,12 @@ impl World {
                 landmarks.insert((set.name.clone(), *id), offset);
             }
         }
+        let mut mounts = HashMap::new();
+        for arm in &lab.arms {
+            let h = config.mount_mm;
+            let mut u = |h: f64| if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
+            mounts.insert(arm.name.clone(), Isometry3::translation(u(h), u(h), u(h)));
+        }
         let mut arms = HashMap::new();
         for arm in &lab.arms {
             let home = arm.home.as_ref().map(|h| h.isometry()).unwrap_or_else(|| Isometry3::translation(0.0, 0.0, arm.reach * 0.5));
@@ -135,6 +143,7 @@ impl World {
             fired: Vec::new(),
             disturbance,
             landmarks,
+            mounts,
             base_at: None,
             base_error: Isometry3::identity(),
             arms,
@@ -228,9 +237,10 @@ impl World {
         Some(declared * self.landmarks.get(&(set.to_string(), id)).copied().unwrap_or_else(Isometry3::identity))
     }
 
-    /// An arm base in `world` (the frame the base carries, or the cell's).
+    /// Where an arm's base truly is in `world` (the frame the base carries, or the cell's).
     pub fn world_from_arm_base(&self, arm: &str) -> Isometry3<f64> {
-        self.lab.arm(arm).and_then(|a| a.mount.as_ref()).map(|m| m.isometry()).unwrap_or_else(Isometry3::identity)
+        let declared = self.lab.arm(arm).and_then(|a| a.mount.as_ref()).map(|m| m.isometry()).unwrap_or_else(Isometry3::identity);
+        declared * self.mounts.get(arm).copied().unwrap_or_else(Isometry3::identity)
     }
 
     /// Where a station's instrument frame truly is in `world`, if the base is docked there (or

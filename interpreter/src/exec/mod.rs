@@ -43,6 +43,8 @@ pub struct ExecOptions {
     pub strategy: Option<(Option<Rough>, bool)>,
     /// Keep a timeline entry for each step run.
     pub timeline: bool,
+    /// Stops the run, and every device, when notified (Ctrl-C).
+    pub cancel: Option<Arc<tokio::sync::Notify>>,
 }
 
 impl Default for ExecOptions {
@@ -56,6 +58,7 @@ impl Default for ExecOptions {
             view_distance: 300.0,
             strategy: None,
             timeline: true,
+            cancel: None,
         }
     }
 }
@@ -101,6 +104,8 @@ pub struct RunReport {
     pub logs: Vec<LogEntry>,
     pub retries: u32,
     pub recovered: u32,
+    /// The kinds of the failures a `recover` block handled.
+    pub recovered_failures: Vec<String>,
     pub failure: Option<Failure>,
     /// Devices that could not be stopped after a failure.
     pub stop_failures: Vec<String>,
@@ -176,6 +181,7 @@ struct RunState {
     steps: u64,
     retries: u32,
     recovered: u32,
+    recovered_failures: Vec<String>,
     reach_used: std::collections::BTreeMap<String, f64>,
 }
 
@@ -218,7 +224,19 @@ impl<'a> Executor<'a> {
     /// Runs the plan to its end or its first unhandled failure, then stops every device if it
     /// failed.
     pub async fn run(self) -> RunReport {
-        let result = self.block(&self.plan.steps).await;
+        let result = match self.options.cancel.clone() {
+            Some(cancel) => tokio::select! {
+                result = self.block(&self.plan.steps) => result,
+                _ = cancel.notified() => Err(Box::new(Failure {
+                    step: self.progress.as_ref().map(|p| p.load(Ordering::Relaxed)).unwrap_or(0),
+                    kind: "run",
+                    location: Location { file: self.plan.source.clone(), line: 0, column: 0, end_line: 0, end_column: 0 },
+                    reason: "interrupted".to_string(),
+                    failure: "cancelled".to_string(),
+                })),
+            },
+            None => self.block(&self.plan.steps).await,
+        };
         let mut stop_failures = Vec::new();
         if result.is_err() {
             for (device, error) in self.devices.stop_all().await {
@@ -234,6 +252,7 @@ impl<'a> Executor<'a> {
             logs: state.logs,
             retries: state.retries,
             recovered: state.recovered,
+            recovered_failures: state.recovered_failures,
             failure: result.err().map(|f| *f),
             stop_failures,
             reach_used: state.reach_used,
@@ -348,7 +367,11 @@ impl<'a> Executor<'a> {
             }
             match step.on_failure.as_ref().and_then(|h| h.recover.as_ref()) {
                 Some(recover) if failure.failure != "error" => {
-                    self.state().recovered += 1;
+                    {
+                        let mut state = self.state();
+                        state.recovered += 1;
+                        state.recovered_failures.push(failure.failure.clone());
+                    }
                     self.log(step.id, format!("recovering from: {} (line {})", failure.reason, failure.location.line));
                     return self.block(recover).await;
                 }
