@@ -15,10 +15,13 @@ deps:
 build: deps
 	$(CARGO) build --release --locked
 
-# The main job: check the example protocols, then compile the CMC protocol to its plan.
+# The main job: check the example protocols, compile the CMC protocol to its plan, dry-run it
+# in virtual time, then run it 1,000 times over disturbances and noise.
 demo: build
 	$(LABFLOW) check $(EXAMPLES)
 	$(LABFLOW) plan protocols/cmc.lab
+	$(LABFLOW) dry-run protocols/cmc.lab
+	$(LABFLOW) dry-run protocols/cmc.lab --runs 1000
 
 # The whole suite: formatting, lints, unit and integration tests (the examples are checked clean
 # by tests/examples.rs).

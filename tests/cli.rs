@@ -106,3 +106,47 @@ fn explain_prints_the_code_doc() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.starts_with("E0301: frame not linked") && text.contains("Fix:"), "{text}");
 }
+
+#[test]
+fn dry_run_prints_a_timeline_and_a_summary() {
+    let out = labflow(&["dry-run", "protocols/qr_sort.lab"]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("predicted duration:") && text.contains("sorted: 22 of 22 into the right bin") && text.contains("success"),
+        "{text}"
+    );
+    assert!(text.lines().next().is_some_and(|l| l.contains("step") && l.contains("start")), "{text}");
+}
+
+#[test]
+fn dry_run_json_is_a_report() {
+    let out = labflow(&["dry-run", "protocols/cmc.lab", "--format", "json", "--seed", "3"]);
+    assert_eq!(out.status.code(), Some(0));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(report["seed"], 3);
+    assert_eq!(report["world"]["placements"].as_array().map(Vec::len), Some(15));
+    assert!(report["run"]["duration"].as_f64().is_some_and(|d| d > 2700.0));
+    let many = labflow(&["dry-run", "protocols/cmc.lab", "--format", "json", "--runs", "4"]);
+    assert_eq!(many.status.code(), Some(0));
+    let mc: serde_json::Value = serde_json::from_slice(&many.stdout).expect("JSON");
+    assert_eq!(mc["runs"], 4);
+    assert_eq!(mc["placements"], 60);
+}
+
+#[test]
+fn a_failing_dry_run_exits_one_and_names_the_line() {
+    let out = labflow(&["dry-run", "tests/fixtures/W0601.lab", "--fault", "grasp-lost@n=1", "--no-timeline"]);
+    assert_eq!(out.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("FAILED at step 0 (`pick`, tests/fixtures/W0601.lab:13)"), "{text}");
+}
+
+#[test]
+fn dry_run_refuses_bad_options() {
+    assert_eq!(labflow(&["dry-run", "protocols/cmc.lab", "--fault", "gremlins@p=0.1"]).status.code(), Some(2));
+    assert_eq!(labflow(&["dry-run", "protocols/cmc.lab", "--strategy", "telepathy"]).status.code(), Some(2));
+    assert_eq!(labflow(&["dry-run", "protocols/cmc.lab", "--disturbance", "ten"]).status.code(), Some(2));
+    assert_eq!(labflow(&["dry-run", "protocols/cmc.lab", "--runs", "0"]).status.code(), Some(2));
+    assert_eq!(labflow(&["dry-run", "tests/fixtures/E0404.lab"]).status.code(), Some(1));
+}
