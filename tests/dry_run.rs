@@ -304,3 +304,33 @@ fn a_cancelled_run_stops_every_device() {
     assert!(result.run.duration < 1.0, "the hour's wait was not waited: {}", result.run.duration);
     assert!(result.run.timeline.iter().all(|e| e.kind != "move"));
 }
+
+#[test]
+fn a_base_move_waits_for_the_arms_it_carries() {
+    let source = r#"
+use std::arms::ur5e
+use std::bases::mir250
+lab cell {
+  base b: mir250 { arms: [a] }
+  arm a: ur5e { mount: pose() in world }
+  arm free: ur5e { mount: pose(y: 2 m) in world }
+  station s { dock: "s", at: pose(x: 500 mm) in world }
+}
+protocol p() {
+  move a to pose(x: 400 mm, z: 300 mm) in world
+  move free to pose(x: 700 mm, y: 2 m, z: 300 mm) in world
+  goto s recover { log "x" }
+}
+"#;
+    let result = run(&plan_source(source), SimConfig::default());
+    let timeline = &result.run.timeline;
+    let (arm_move, free_move, drive) = (&timeline[0], &timeline[1], &timeline[2]);
+    assert_eq!(drive.kind, "goto");
+    // The free arm moves at once with the first; the base leaves only after its own arm is done.
+    assert!(free_move.start < arm_move.start + arm_move.duration);
+    assert!(drive.start >= arm_move.start + arm_move.duration - 1e-9);
+    // The free arm's longer move is still running when the base leaves: the base does not wait
+    // for arms it does not carry.
+    assert!(free_move.duration > arm_move.duration);
+    assert!(drive.start < free_move.start + free_move.duration);
+}
