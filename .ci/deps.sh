@@ -1,22 +1,16 @@
 #!/usr/bin/env bash
-# Installs the system packages the build and the tests need, when they are missing.
-# Debian (apt-get); uses sudo only when not root. Safe to run again: it does nothing when all
-# packages are present.
+# Installs the Debian packages the build and the tests need, when they are missing; uses sudo
+# only when not root. Does nothing when everything is present.
+#
+#   libopencv-dev clang libclang-dev   the vision crate (OpenCV 4.6 with contrib; the opencv crate
+#                                      generates its bindings with libclang)
 set -euo pipefail
 
-# package:command-or-file that shows it is installed. Nothing yet: the language and the
-# checker need only the Rust toolchain. The vision drivers will add OpenCV and clang here.
-needs=()
+needs=(libopencv-dev clang libclang-dev)
 
 missing=()
-for entry in ${needs[@]+"${needs[@]}"}; do
-  package=${entry%%:*}
-  probe=${entry#*:}
-  if [[ "$probe" == /* ]]; then
-    [[ -e "$probe" ]] || missing+=("$package")
-  else
-    command -v "$probe" >/dev/null 2>&1 || missing+=("$package")
-  fi
+for package in "${needs[@]}"; do
+  dpkg -s "$package" >/dev/null 2>&1 || missing+=("$package")
 done
 
 if ((${#missing[@]} == 0)); then

@@ -1,0 +1,1 @@
+//! Vision with OpenCV, behind the `Vision` and `Camera` traits of `labflow-drivers`.
