@@ -97,6 +97,14 @@ enum Command {
         #[arg(long, value_enum, default_value_t = Format::Human)]
         format: Format,
     },
+    /// Format files in the one canonical layout (in place), or check that they are.
+    Fmt {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Change nothing; show a diff and exit 1 when a file is not formatted.
+        #[arg(long)]
+        check: bool,
+    },
     /// Explain a diagnostic code, e.g. `labflow explain E0301`.
     Explain { code: String },
 }
@@ -123,8 +131,47 @@ pub fn main() -> i32 {
                 DryRunRequest { protocol, params, seed, runs, strategy, faults, disturbance, touch_noise, timeline: !no_timeline, format };
             dry_run(&file, request, style)
         }
+        Command::Fmt { files, check } => fmt(&files, check, style),
         Command::Explain { code } => explain(&code),
     }
+}
+
+/// Formats files; with `check`, only reports the ones that would change.
+fn fmt(files: &[PathBuf], check: bool, style: Style) -> i32 {
+    let mut worst = EXIT_OK;
+    for file in files {
+        let text = match std::fs::read_to_string(file) {
+            Ok(text) => text,
+            Err(error) => {
+                eprintln!("error: cannot read {}: {error}", file.display());
+                worst = EXIT_USAGE;
+                continue;
+            }
+        };
+        let formatted = match labflow_grammar::format::format(&text) {
+            Ok(formatted) => formatted,
+            Err(diagnostic) => {
+                let mut sources = labflow_interpreter::source::SourceMap::new();
+                sources.add(labflow_interpreter::source::SourceFile::new(file.display().to_string(), text, None));
+                let mut stderr = std::io::stderr().lock();
+                let _ = render::human(&[*diagnostic], &sources, style, &mut stderr);
+                let _ = writeln!(stderr, "{}: not formatted (it does not parse)", file.display());
+                worst = worst.max(EXIT_ERRORS);
+                continue;
+            }
+        };
+        if formatted == text {
+            continue;
+        }
+        if check {
+            println!("{}", crate::diff::unified(&file.display().to_string(), &text, &formatted));
+            worst = worst.max(EXIT_ERRORS);
+        } else if let Err(error) = std::fs::write(file, formatted) {
+            eprintln!("error: cannot write {}: {error}", file.display());
+            worst = EXIT_USAGE;
+        }
+    }
+    worst
 }
 
 struct DryRunRequest {

@@ -3,6 +3,7 @@
 //! in `labflow-interpreter`.
 
 pub mod cli;
+pub mod diff;
 pub mod dry_run;
 pub mod plan_text;
 pub mod render;

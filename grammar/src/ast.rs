@@ -110,6 +110,15 @@ pub enum KeyKind {
 }
 
 impl Key {
+    /// The key as it is written in source.
+    pub fn display_source(&self) -> String {
+        match &self.kind {
+            KeyKind::Name(name) => name.clone(),
+            KeyKind::Text(text) => crate::format::quote(text),
+            KeyKind::Number(number) => number.clone(),
+        }
+    }
+
     /// The key as the user would say it in a message.
     pub fn display(&self) -> String {
         match &self.kind {
