@@ -4,9 +4,10 @@
 #
 #   libopencv-dev clang libclang-dev   the vision crate (OpenCV 4.6 with contrib; the opencv crate
 #                                      generates its bindings with libclang)
+#   neovim                             the end-to-end test with a real editor as the LSP client
 set -euo pipefail
 
-needs=(libopencv-dev clang libclang-dev)
+needs=(libopencv-dev clang libclang-dev neovim)
 
 missing=()
 for package in "${needs[@]}"; do

@@ -105,6 +105,8 @@ enum Command {
         #[arg(long)]
         check: bool,
     },
+    /// Serve editors over the language server protocol, on stdin and stdout.
+    Lsp,
     /// Explain a diagnostic code, e.g. `labflow explain E0301`.
     Explain { code: String },
 }
@@ -132,6 +134,7 @@ pub fn main() -> i32 {
             dry_run(&file, request, style)
         }
         Command::Fmt { files, check } => fmt(&files, check, style),
+        Command::Lsp => crate::lsp::run(),
         Command::Explain { code } => explain(&code),
     }
 }

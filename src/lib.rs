@@ -5,5 +5,6 @@
 pub mod cli;
 pub mod diff;
 pub mod dry_run;
+pub mod lsp;
 pub mod plan_text;
 pub mod render;

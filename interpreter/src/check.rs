@@ -161,6 +161,8 @@ pub struct Checker<'a> {
     pub module: usize,
     pub diagnostics: Vec<Diagnostic>,
     pub references: Vec<Reference>,
+    /// The type of every expression checked, by span (for hover).
+    pub types: Vec<(Span, Ty)>,
     frames: FrameGraph,
     scopes: Vec<HashMap<String, Binding>>,
     fuel: u64,
@@ -179,6 +181,7 @@ impl<'a> Checker<'a> {
             module,
             diagnostics: Vec::new(),
             references: Vec::new(),
+            types: Vec::new(),
             frames: FrameGraph::new(lab),
             scopes: Vec::new(),
             fuel,
@@ -197,15 +200,15 @@ impl<'a> Checker<'a> {
     }
 
     fn eval(&mut self, expr: &Expr) -> Typed {
-        let Checker { lab, symbols, module, diagnostics, references, scopes, .. } = self;
+        let Checker { lab, symbols, module, diagnostics, references, scopes, types, .. } = self;
         let mut names = ProtocolNames { scopes, symbols, module: *module, references };
-        Eval { lab, names: &mut names, diagnostics }.expr(expr)
+        Eval { lab, names: &mut names, diagnostics, types: Some(types) }.expr(expr)
     }
 
     fn require_quantity(&mut self, typed: &Typed, dim: Dim, span: Span, what: &str) -> Option<Option<f64>> {
         let Checker { lab, symbols, module, diagnostics, references, scopes, .. } = self;
         let mut names = ProtocolNames { scopes, symbols, module: *module, references };
-        Eval { lab, names: &mut names, diagnostics }.require_quantity(typed, dim, span, what)
+        Eval { lab, names: &mut names, diagnostics, types: None }.require_quantity(typed, dim, span, what)
     }
 
     /// Binds a name in the innermost scope. Items (what `pick` and `grip` name) are physical

@@ -41,6 +41,8 @@ pub struct Eval<'a> {
     pub lab: &'a Lab,
     pub names: &'a mut dyn Names,
     pub diagnostics: &'a mut Vec<Diagnostic>,
+    /// Where to record the type of every expression evaluated (for editors' hover).
+    pub types: Option<&'a mut Vec<(Span, Ty)>>,
 }
 
 impl Eval<'_> {
@@ -55,6 +57,14 @@ impl Eval<'_> {
     }
 
     pub fn expr(&mut self, expr: &Expr) -> Typed {
+        let typed = self.expr_untracked(expr);
+        if let Some(types) = self.types.as_deref_mut() {
+            types.push((expr.span, typed.ty.clone()));
+        }
+        typed
+    }
+
+    fn expr_untracked(&mut self, expr: &Expr) -> Typed {
         match &expr.kind {
             ExprKind::Number(text) => match parse_number(text) {
                 Ok(n) => number(n),

@@ -155,6 +155,7 @@ pub struct LabBuilder<'a> {
     pub symbols: &'a Symbols,
     pub diagnostics: &'a mut Vec<Diagnostic>,
     pub references: &'a mut Vec<Reference>,
+    pub types: &'a mut Vec<(Span, Ty)>,
 }
 
 impl LabBuilder<'_> {
@@ -630,7 +631,8 @@ impl LabBuilder<'_> {
     fn action(&mut self, action: &ast::Action, module: usize) -> Option<InstrumentAction> {
         let mut names = LabNames { symbols: self.symbols, module, station: None, references: self.references };
         let lab = model::Lab::default();
-        let typed = Eval { lab: &lab, names: &mut names, diagnostics: self.diagnostics }.expr(&action.duration);
+        let typed =
+            Eval { lab: &lab, names: &mut names, diagnostics: self.diagnostics, types: Some(&mut *self.types) }.expr(&action.duration);
         let duration = match (&typed.ty, &typed.value) {
             (Ty::Unknown, _) => return None,
             (Ty::Quantity(d), Some(Value::Quantity(q))) if *d == Dim::DURATION => q.canonical(),
@@ -676,7 +678,7 @@ impl LabBuilder<'_> {
         };
         let lab = model::Lab::default();
         let frame = match &sub.frame {
-            Some(path) => Eval { lab: &lab, names: &mut names, diagnostics: self.diagnostics }.frame(path)?,
+            Some(path) => Eval { lab: &lab, names: &mut names, diagnostics: self.diagnostics, types: None }.frame(path)?,
             None => Frame::Marker(station.to_string()),
         };
         if frame != Frame::Marker(station.to_string()) {
@@ -865,7 +867,7 @@ impl LabBuilder<'_> {
     fn eval(&mut self, expr: &ast::Expr, module: usize, station: Option<String>) -> Typed {
         let mut names = LabNames { symbols: self.symbols, module, station, references: self.references };
         let lab = model::Lab::default();
-        Eval { lab: &lab, names: &mut names, diagnostics: self.diagnostics }.expr(expr)
+        Eval { lab: &lab, names: &mut names, diagnostics: self.diagnostics, types: Some(&mut *self.types) }.expr(expr)
     }
 
     /// Checks one field's values against its type.
@@ -988,7 +990,9 @@ impl LabBuilder<'_> {
                     if let Some(path) = expr_path(expr) {
                         let mut names = LabNames { symbols: self.symbols, module, station, references: self.references };
                         let lab = model::Lab::default();
-                        return Eval { lab: &lab, names: &mut names, diagnostics: self.diagnostics }.frame(&path).map(FieldValue::Frame);
+                        return Eval { lab: &lab, names: &mut names, diagnostics: self.diagnostics, types: None }
+                            .frame(&path)
+                            .map(FieldValue::Frame);
                     }
                     self.error("E0201", "expected a frame such as `r1.tool` or `world`", expr.span, "not a frame");
                     return None;
@@ -1033,7 +1037,7 @@ impl LabBuilder<'_> {
             FieldTy::Quantity(dim) => {
                 let mut eval_names = NoNames;
                 let lab = model::Lab::default();
-                let value = Eval { lab: &lab, names: &mut eval_names, diagnostics: self.diagnostics }.require_quantity(
+                let value = Eval { lab: &lab, names: &mut eval_names, diagnostics: self.diagnostics, types: None }.require_quantity(
                     typed,
                     dim,
                     span,

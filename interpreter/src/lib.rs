@@ -43,6 +43,8 @@ pub struct Checked {
     pub diagnostics: Vec<Diagnostic>,
     /// Uses of names and their declarations, for editors.
     pub references: Vec<Reference>,
+    /// The type of every expression, by span, for editors' hover.
+    pub types: Vec<(labflow_grammar::Span, types::Ty)>,
 }
 
 impl Checked {
@@ -133,7 +135,7 @@ fn evaluate_constant(lab: &model::Lab, symbols: &Symbols, expr: &labflow_grammar
     let mut diagnostics = Vec::new();
     let mut references = Vec::new();
     let mut names = lab::LabNames { symbols, module: 0, station: None, references: &mut references };
-    let typed = eval::Eval { lab, names: &mut names, diagnostics: &mut diagnostics }.expr(expr);
+    let typed = eval::Eval { lab, names: &mut names, diagnostics: &mut diagnostics, types: None }.expr(expr);
     if let Some(first) = diagnostics.first() {
         return Err(first.message.clone());
     }
@@ -158,8 +160,9 @@ pub fn check_file(path: &Path, fs: &dyn FileSystem) -> std::io::Result<Checked> 
 pub fn check_loaded(loaded: Loaded) -> Checked {
     let mut diagnostics = loaded.diagnostics.clone();
     let mut references = Vec::new();
-    let symbols = symbols::collect(&loaded, &mut diagnostics);
-    let lab = lab::LabBuilder { symbols: &symbols, diagnostics: &mut diagnostics, references: &mut references }.build();
+    let mut types = Vec::new();
+    let symbols = symbols::collect(&loaded, &mut diagnostics, &mut references);
+    let lab = lab::LabBuilder { symbols: &symbols, diagnostics: &mut diagnostics, references: &mut references, types: &mut types }.build();
     let mut fuel = check::FUEL;
     for item in &symbols.protocols {
         let mut checker = check::Checker::new(&lab, &symbols, item.module, fuel);
@@ -167,6 +170,7 @@ pub fn check_loaded(loaded: Loaded) -> Checked {
         fuel = checker.fuel_left();
         diagnostics.append(&mut checker.diagnostics);
         references.append(&mut checker.references);
+        types.append(&mut checker.types);
     }
     diagnostics.sort_by(|a, b| {
         (a.primary.span.file, a.primary.span.start, a.severity, a.code).cmp(&(
@@ -179,5 +183,7 @@ pub fn check_loaded(loaded: Loaded) -> Checked {
     diagnostics.dedup_by(|a, b| a.code == b.code && a.primary.span == b.primary.span);
     references.sort_by_key(|r| (r.use_span.file, r.use_span.start));
     references.dedup();
-    Checked { sources: loaded.sources.clone(), loaded, symbols, lab, diagnostics, references }
+    types.sort_by_key(|(span, _)| (span.file, span.start, std::cmp::Reverse(span.end)));
+    types.dedup_by(|a, b| a.0 == b.0);
+    Checked { sources: loaded.sources.clone(), loaded, symbols, lab, diagnostics, references, types }
 }

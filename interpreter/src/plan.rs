@@ -717,7 +717,7 @@ impl<'a> Lowering<'a> {
     pub fn expr(&mut self, expr: &ast::Expr) -> Expr {
         let mut scratch: Vec<Diagnostic> = Vec::new();
         let mut names = LowerNames { locals: &self.locals, symbols: self.symbols, module: self.module };
-        let typed = Eval { lab: self.lab, names: &mut names, diagnostics: &mut scratch }.expr(expr);
+        let typed = Eval { lab: self.lab, names: &mut names, diagnostics: &mut scratch, types: None }.expr(expr);
         if let Some(value) = typed.value.as_ref().filter(|v| !matches!(v, Value::Entity(..))).and_then(PlanValue::from_value) {
             return Expr::Const { value };
         }
@@ -757,7 +757,7 @@ impl<'a> Lowering<'a> {
     fn frame_path(&mut self, path: &ast::Path) -> FramePath {
         let mut scratch = Vec::new();
         let mut names = LowerNames { locals: &self.locals, symbols: self.symbols, module: self.module };
-        if let Some(frame) = (Eval { lab: self.lab, names: &mut names, diagnostics: &mut scratch }).frame(path) {
+        if let Some(frame) = (Eval { lab: self.lab, names: &mut names, diagnostics: &mut scratch, types: None }).frame(path) {
             return FramePath::Known { frame };
         }
         let first = path.segments.first().map(|s| s.name.clone()).unwrap_or_default();

@@ -47,6 +47,35 @@ impl SourceFile {
     pub fn line_count(&self) -> usize {
         self.line_starts.len()
     }
+
+    /// Zero-based line and column in UTF-16 code units (what editors count) of a byte offset.
+    pub fn utf16_position(&self, offset: usize) -> (usize, usize) {
+        let offset = offset.min(self.text.len());
+        let line = match self.line_starts.binary_search(&offset) {
+            Ok(line) => line,
+            Err(next) => next.saturating_sub(1),
+        };
+        let start = self.line_starts.get(line).copied().unwrap_or(0);
+        let column = self.text.get(start..offset).map(|s| s.encode_utf16().count()).unwrap_or(0);
+        (line, column)
+    }
+
+    /// The byte offset of a zero-based line and UTF-16 column, clamped to the line and the text.
+    pub fn utf16_offset(&self, line: usize, column: usize) -> usize {
+        let Some(&start) = self.line_starts.get(line) else {
+            return self.text.len();
+        };
+        let rest = &self.text[start..];
+        let line_end = rest.find('\n').unwrap_or(rest.len());
+        let mut units = 0;
+        for (i, c) in rest[..line_end].char_indices() {
+            if units >= column {
+                return start + i;
+            }
+            units += c.len_utf16();
+        }
+        start + line_end
+    }
 }
 
 /// All files of a program, indexed by [`FileId`].

@@ -65,7 +65,7 @@ impl Symbols {
     }
 }
 
-pub fn collect(loaded: &Loaded, diagnostics: &mut Vec<Diagnostic>) -> Symbols {
+pub fn collect(loaded: &Loaded, diagnostics: &mut Vec<Diagnostic>, references: &mut Vec<Reference>) -> Symbols {
     let mut symbols = Symbols { scopes: vec![HashMap::new(); loaded.modules.len()], ..Symbols::default() };
     let mut own: Vec<HashMap<String, usize>> = vec![HashMap::new(); loaded.modules.len()];
     let mut protocol_names: HashMap<String, Span> = HashMap::new();
@@ -122,6 +122,9 @@ pub fn collect(loaded: &Loaded, diagnostics: &mut Vec<Diagnostic>) -> Symbols {
             let from = &own[import.module];
             match &import.items {
                 Imported::All => {
+                    // The import as a whole points at the file it imports.
+                    let file = loaded.modules[import.module].file;
+                    references.push(Reference { use_span: import.span, def_span: Span { file, start: 0, end: 0 } });
                     for (name, &item) in from {
                         bring(&mut scope, &symbols.models, name, item, import.span, diagnostics);
                     }
@@ -129,7 +132,10 @@ pub fn collect(loaded: &Loaded, diagnostics: &mut Vec<Diagnostic>) -> Symbols {
                 Imported::Named(names) => {
                     for name in names {
                         match from.get(&name.name) {
-                            Some(&item) => bring(&mut scope, &symbols.models, &name.name, item, name.span, diagnostics),
+                            Some(&item) => {
+                                references.push(Reference { use_span: name.span, def_span: symbols.models[item].decl.name.span });
+                                bring(&mut scope, &symbols.models, &name.name, item, name.span, diagnostics)
+                            }
                             None => {
                                 let module_name = &loaded.modules[import.module].name;
                                 let mut d = Diagnostic::error(

@@ -1,0 +1,243 @@
+//! `labflow lsp`: the language server, over stdio.
+//!
+//! Every change re-runs the pure pipeline (parse, load, check) on the changed document, reading
+//! imports from the open buffers first and from disk otherwise (Gleam's approach). The analysis of
+//! the last version that parsed is kept, so that completion and the outline keep working while a
+//! line is half typed. LSP types live only in this module.
+
+mod features;
+mod text;
+
+use labflow_interpreter::loader::{DiskFileSystem, FileSystem};
+use labflow_interpreter::Checked;
+use lsp_server::{Connection, ErrorCode, Message, Notification, Request, RequestId, Response};
+use lsp_types::notification::{self as notifications, Notification as _};
+use lsp_types::request::{self as requests, Request as _};
+use lsp_types::*;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// Runs the server on stdin and stdout until the client says `exit`.
+pub fn run() -> i32 {
+    let (connection, threads) = Connection::stdio();
+    let result = serve(connection);
+    let joined = threads.join();
+    match (result, joined) {
+        (Ok(()), Ok(())) => 0,
+        (Err(e), _) => {
+            eprintln!("labflow lsp: {e}");
+            1
+        }
+        (_, Err(e)) => {
+            eprintln!("labflow lsp: {e}");
+            1
+        }
+    }
+}
+
+pub fn capabilities() -> ServerCapabilities {
+    ServerCapabilities {
+        position_encoding: Some(PositionEncodingKind::UTF16),
+        text_document_sync: Some(TextDocumentSyncCapability::Options(TextDocumentSyncOptions {
+            open_close: Some(true),
+            change: Some(TextDocumentSyncKind::INCREMENTAL),
+            save: Some(TextDocumentSyncSaveOptions::Supported(true)),
+            ..TextDocumentSyncOptions::default()
+        })),
+        hover_provider: Some(HoverProviderCapability::Simple(true)),
+        definition_provider: Some(OneOf::Left(true)),
+        references_provider: Some(OneOf::Left(true)),
+        completion_provider: Some(CompletionOptions {
+            trigger_characters: Some(vec![".".to_string(), " ".to_string()]),
+            ..CompletionOptions::default()
+        }),
+        document_symbol_provider: Some(OneOf::Left(true)),
+        document_formatting_provider: Some(OneOf::Left(true)),
+        semantic_tokens_provider: Some(SemanticTokensServerCapabilities::SemanticTokensOptions(SemanticTokensOptions {
+            legend: features::legend(),
+            full: Some(SemanticTokensFullOptions::Bool(true)),
+            range: None,
+            ..SemanticTokensOptions::default()
+        })),
+        ..ServerCapabilities::default()
+    }
+}
+
+/// Serves one client on a connection (stdio, or an in-memory pair in tests).
+pub fn serve(connection: Connection) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+    let capabilities = serde_json::to_value(capabilities())?;
+    let _params = connection.initialize(capabilities)?;
+    let mut server = Server::new();
+    for message in &connection.receiver {
+        match message {
+            Message::Request(request) => {
+                if connection.handle_shutdown(&request)? {
+                    return Ok(());
+                }
+                let response = server.request(request);
+                connection.sender.send(Message::Response(response))?;
+            }
+            Message::Notification(notification) => {
+                for out in server.notification(notification) {
+                    connection.sender.send(Message::Notification(out))?;
+                }
+            }
+            Message::Response(_) => {}
+        }
+    }
+    Ok(())
+}
+
+pub(crate) struct Document {
+    pub uri: Uri,
+    pub path: PathBuf,
+    pub text: String,
+    /// The analysis of the current text.
+    pub analysis: Option<Checked>,
+    /// The analysis of the last text that parsed.
+    pub last_good: Option<Checked>,
+}
+
+pub(crate) struct Server {
+    pub documents: HashMap<String, Document>,
+    /// Where the embedded standard library is written out, so that definitions in it can be opened.
+    pub stdlib_dir: Option<PathBuf>,
+}
+
+/// Open buffers first, the disk otherwise.
+struct Overlay<'a> {
+    documents: &'a HashMap<String, Document>,
+}
+
+impl FileSystem for Overlay<'_> {
+    fn read(&self, path: &Path) -> std::io::Result<String> {
+        if let Some(doc) = self.documents.values().find(|d| d.path == path) {
+            return Ok(doc.text.clone());
+        }
+        DiskFileSystem.read(path)
+    }
+}
+
+impl Server {
+    pub fn new() -> Server {
+        Server { documents: HashMap::new(), stdlib_dir: write_stdlib() }
+    }
+
+    fn request(&mut self, request: Request) -> Response {
+        let id = request.id.clone();
+        let result = match request.method.as_str() {
+            requests::HoverRequest::METHOD => self.handle::<requests::HoverRequest>(request, features::hover),
+            requests::GotoDefinition::METHOD => self.handle::<requests::GotoDefinition>(request, features::definition),
+            requests::References::METHOD => self.handle::<requests::References>(request, features::references),
+            requests::Completion::METHOD => self.handle::<requests::Completion>(request, features::completion),
+            requests::DocumentSymbolRequest::METHOD => self.handle::<requests::DocumentSymbolRequest>(request, features::symbols),
+            requests::Formatting::METHOD => self.handle::<requests::Formatting>(request, features::formatting),
+            requests::SemanticTokensFullRequest::METHOD => {
+                self.handle::<requests::SemanticTokensFullRequest>(request, features::semantic_tokens)
+            }
+            other => Err((ErrorCode::MethodNotFound, format!("labflow does not handle `{other}`"))),
+        };
+        match result {
+            Ok(value) => Response::new_ok(id, value),
+            Err((code, message)) => Response::new_err(id, code as i32, message),
+        }
+    }
+
+    fn handle<R>(&mut self, request: Request, f: fn(&Server, R::Params) -> R::Result) -> Result<serde_json::Value, (ErrorCode, String)>
+    where
+        R: requests::Request,
+    {
+        let params: R::Params = serde_json::from_value(request.params).map_err(|e| (ErrorCode::InvalidParams, e.to_string()))?;
+        serde_json::to_value(f(self, params)).map_err(|e| (ErrorCode::InternalError, e.to_string()))
+    }
+
+    fn notification(&mut self, notification: Notification) -> Vec<Notification> {
+        match notification.method.as_str() {
+            notifications::DidOpenTextDocument::METHOD => {
+                let Ok(params) = serde_json::from_value::<DidOpenTextDocumentParams>(notification.params) else { return Vec::new() };
+                let uri = params.text_document.uri;
+                let path = text::uri_to_path(&uri);
+                self.documents.insert(
+                    uri.as_str().to_string(),
+                    Document { uri: uri.clone(), path, text: params.text_document.text, analysis: None, last_good: None },
+                );
+                self.analyze_all()
+            }
+            notifications::DidChangeTextDocument::METHOD => {
+                let Ok(params) = serde_json::from_value::<DidChangeTextDocumentParams>(notification.params) else { return Vec::new() };
+                let Some(doc) = self.documents.get_mut(params.text_document.uri.as_str()) else { return Vec::new() };
+                for change in params.content_changes {
+                    match change.range {
+                        Some(range) => text::apply_change(&mut doc.text, range, &change.text),
+                        None => doc.text = change.text,
+                    }
+                }
+                self.analyze_all()
+            }
+            notifications::DidSaveTextDocument::METHOD => self.analyze_all(),
+            notifications::DidCloseTextDocument::METHOD => {
+                let Ok(params) = serde_json::from_value::<DidCloseTextDocumentParams>(notification.params) else { return Vec::new() };
+                self.documents.remove(params.text_document.uri.as_str());
+                let clear = PublishDiagnosticsParams { uri: params.text_document.uri, diagnostics: Vec::new(), version: None };
+                vec![Notification::new(notifications::PublishDiagnostics::METHOD.to_string(), clear)]
+            }
+            _ => Vec::new(),
+        }
+    }
+
+    /// Checks every open document (an edit in one may change what another imports) and returns
+    /// the diagnostics to publish.
+    fn analyze_all(&mut self) -> Vec<Notification> {
+        let keys: Vec<String> = self.documents.keys().cloned().collect();
+        let mut out = Vec::new();
+        for key in keys {
+            let checked = {
+                let overlay = Overlay { documents: &self.documents };
+                let Some(doc) = self.documents.get(&key) else { continue };
+                let name = doc.path.display().to_string();
+                labflow_interpreter::check(&name, &doc.text, Some(&doc.path), &overlay)
+            };
+            let Some(doc) = self.documents.get_mut(&key) else { continue };
+            let diagnostics = features::diagnostics(doc, &checked, self.stdlib_dir.as_deref());
+            let parsed = checked.loaded.modules.first().is_some_and(|m| m.ast.is_some());
+            if parsed {
+                doc.last_good = None;
+            } else if doc.last_good.is_none() {
+                doc.last_good = doc.analysis.take();
+            }
+            doc.analysis = Some(checked);
+            out.push(Notification::new(
+                notifications::PublishDiagnostics::METHOD.to_string(),
+                PublishDiagnosticsParams { uri: doc.uri.clone(), diagnostics, version: None },
+            ));
+        }
+        out
+    }
+
+    pub(crate) fn document(&self, uri: &Uri) -> Option<&Document> {
+        self.documents.get(uri.as_str())
+    }
+}
+
+impl Default for Server {
+    fn default() -> Server {
+        Server::new()
+    }
+}
+
+/// Writes the embedded standard library to a cache folder once per version.
+fn write_stdlib() -> Option<PathBuf> {
+    let base = std::env::var_os("XDG_CACHE_HOME").map(PathBuf::from).unwrap_or_else(std::env::temp_dir);
+    let dir = base.join(format!("labflow-std-{}", env!("CARGO_PKG_VERSION")));
+    std::fs::create_dir_all(&dir).ok()?;
+    for (name, text) in labflow_interpreter::stdlib::MODULES {
+        let path = dir.join(format!("{name}.lab"));
+        if std::fs::read_to_string(&path).ok().as_deref() != Some(*text) {
+            std::fs::write(&path, text).ok()?;
+        }
+    }
+    Some(dir)
+}
+
+/// The request id type, for tests that drive the server in memory.
+pub type Id = RequestId;

@@ -1,0 +1,237 @@
+//! The language server as a subprocess, spoken to over stdio in JSON-RPC as an editor would.
+
+use serde_json::{json, Value};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{channel, Receiver};
+use std::time::Duration;
+
+struct Client {
+    child: Child,
+    stdin: ChildStdin,
+    messages: Receiver<Value>,
+    next_id: i64,
+}
+
+impl Client {
+    fn start() -> Client {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_labflow"))
+            .arg("lsp")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("labflow lsp starts");
+        let stdin = child.stdin.take().expect("stdin");
+        let stdout = child.stdout.take().expect("stdout");
+        let (sender, messages) = channel();
+        std::thread::spawn(move || {
+            let mut reader = BufReader::new(stdout);
+            loop {
+                let mut length = 0usize;
+                loop {
+                    let mut header = String::new();
+                    if reader.read_line(&mut header).unwrap_or(0) == 0 {
+                        return;
+                    }
+                    let header = header.trim();
+                    if header.is_empty() {
+                        break;
+                    }
+                    if let Some(n) = header.strip_prefix("Content-Length: ") {
+                        length = n.parse().unwrap_or(0);
+                    }
+                }
+                let mut body = vec![0u8; length];
+                if reader.read_exact(&mut body).is_err() {
+                    return;
+                }
+                if let Ok(value) = serde_json::from_slice(&body) {
+                    if sender.send(value).is_err() {
+                        return;
+                    }
+                }
+            }
+        });
+        let mut client = Client { child, stdin, messages, next_id: 1 };
+        let result = client.request("initialize", json!({ "processId": null, "rootUri": null, "capabilities": {} }));
+        assert!(result["capabilities"]["hoverProvider"].as_bool().unwrap_or(false));
+        client.notify("initialized", json!({}));
+        client
+    }
+
+    fn send(&mut self, message: Value) {
+        let body = message.to_string();
+        write!(self.stdin, "Content-Length: {}\r\n\r\n{body}", body.len()).expect("writes");
+        self.stdin.flush().expect("flushes");
+    }
+
+    fn notify(&mut self, method: &str, params: Value) {
+        self.send(json!({ "jsonrpc": "2.0", "method": method, "params": params }));
+    }
+
+    fn request(&mut self, method: &str, params: Value) -> Value {
+        let id = self.next_id;
+        self.next_id += 1;
+        self.send(json!({ "jsonrpc": "2.0", "id": id, "method": method, "params": params }));
+        loop {
+            let message = self.messages.recv_timeout(Duration::from_secs(20)).expect("a response within 20 s");
+            if message["id"] == json!(id) {
+                assert!(message.get("error").is_none(), "{method}: {message}");
+                return message["result"].clone();
+            }
+        }
+    }
+
+    /// The next diagnostics published for `uri`.
+    fn diagnostics(&mut self, uri: &str) -> Vec<Value> {
+        loop {
+            let message = self.messages.recv_timeout(Duration::from_secs(20)).expect("diagnostics within 20 s");
+            if message["method"] == "textDocument/publishDiagnostics" && message["params"]["uri"] == uri {
+                return message["params"]["diagnostics"].as_array().cloned().unwrap_or_default();
+            }
+        }
+    }
+
+    fn stop(mut self) {
+        self.request("shutdown", Value::Null);
+        self.notify("exit", Value::Null);
+        let _ = self.child.wait();
+    }
+}
+
+fn uri_of(path: &str) -> String {
+    format!("file://{}", std::env::current_dir().expect("cwd").join(path).display())
+}
+
+/// The position of the first occurrence of `needle` in `text`, plus `plus` characters.
+fn position_of(text: &str, needle: &str, plus: usize) -> Value {
+    let offset = text.find(needle).expect("present") + plus;
+    let line = text[..offset].matches('\n').count();
+    let column = offset - text[..offset].rfind('\n').map(|i| i + 1).unwrap_or(0);
+    json!({ "line": line, "character": column })
+}
+
+#[test]
+fn diagnostics_arrive_on_open_and_on_change() {
+    let mut client = Client::start();
+    let text = std::fs::read_to_string("protocols/cmc.lab").expect("readable");
+    let uri = uri_of("protocols/cmc.lab");
+    client.notify("textDocument/didOpen", json!({ "textDocument": { "uri": uri, "languageId": "lab", "version": 1, "text": text } }));
+    assert!(client.diagnostics(&uri).is_empty(), "the example is clean");
+    // Break it: a place before anything was picked.
+    let broken = text.replacen("pick plate: microplate_96 from rack with r2 on failure retry 1", "place plate at rack with r2", 1);
+    client
+        .notify("textDocument/didChange", json!({ "textDocument": { "uri": uri, "version": 2 }, "contentChanges": [{ "text": broken }] }));
+    let diagnostics = client.diagnostics(&uri);
+    let line = broken[..broken.find("place plate at rack with r2").expect("present")].matches('\n').count();
+    let e0401 = diagnostics.iter().find(|d| d["code"] == "E0401").expect("E0401 reported");
+    assert_eq!(e0401["range"]["start"]["line"], line);
+    assert_eq!(e0401["severity"], 1);
+    assert_eq!(e0401["source"], "labflow");
+    // An incremental edit: fix it back.
+    let range =
+        json!({ "start": { "line": line, "character": 4 }, "end": { "line": line, "character": 4 + "place plate at rack with r2".len() } });
+    client.notify("textDocument/didChange", json!({ "textDocument": { "uri": uri, "version": 3 }, "contentChanges": [{ "range": range, "text": "pick plate: microplate_96 from rack with r2" }] }));
+    assert!(client.diagnostics(&uri).is_empty());
+    client.stop();
+}
+
+#[test]
+fn hover_definition_references_completion_symbols_formatting() {
+    let mut client = Client::start();
+    let text = std::fs::read_to_string("protocols/cmc.lab").expect("readable");
+    let uri = uri_of("protocols/cmc.lab");
+    client.notify("textDocument/didOpen", json!({ "textDocument": { "uri": uri, "languageId": "lab", "version": 1, "text": text } }));
+    client.diagnostics(&uri);
+    let doc = json!({ "uri": uri });
+
+    // Hover on `s.handover`: a pose in the station's instrument frame.
+    let hover = client.request("textDocument/hover", json!({ "textDocument": doc, "position": position_of(&text, "s.handover", 3) }));
+    let value = hover["contents"]["value"].as_str().expect("markdown");
+    assert!(value.contains("pose in") && value.contains(".inst"), "{value}");
+    // Hover on a station name: its kind and doc.
+    let hover =
+        client.request("textDocument/hover", json!({ "textDocument": doc, "position": position_of(&text, "[pipetting, sealer", 2) }));
+    let value = hover["contents"]["value"].as_str().expect("markdown");
+    assert!(value.contains("station pipetting: pipetting_station"), "{value}");
+    // Hover on a quantity: its dimension and unit.
+    let hover = client.request("textDocument/hover", json!({ "textDocument": doc, "position": position_of(&text, "250 mm/s", 1) }));
+    assert!(hover["contents"]["value"].as_str().is_some_and(|v| v.contains("speed (mm/s)")), "{hover}");
+
+    // Definition of `rack` in a statement: the storage declaration.
+    let def = client.request("textDocument/definition", json!({ "textDocument": doc, "position": position_of(&text, "from rack", 6) }));
+    let decl_line = text[..text.find("storage rack").expect("declared")].matches('\n').count();
+    assert_eq!(def["uri"], uri);
+    assert_eq!(def["range"]["start"]["line"], decl_line);
+    // Definition of an imported model: into the standard library.
+    let def =
+        client.request("textDocument/definition", json!({ "textDocument": doc, "position": position_of(&text, "r1: gofa_crb15000", 5) }));
+    assert!(def["uri"].as_str().is_some_and(|u| u.ends_with("arms.lab")), "{def}");
+
+    // References of `r2`: its declaration and every use.
+    let refs = client.request(
+        "textDocument/references",
+        json!({ "textDocument": doc, "position": position_of(&text, "arm r2", 5), "context": { "includeDeclaration": true } }),
+    );
+    let uses = text.matches("with r2").count() + text.matches("[r1, r2]").count();
+    assert_eq!(refs.as_array().map(Vec::len), Some(uses + 1), "{refs}");
+
+    // Completion: stations after `goto`, units after a number, fields in a declaration.
+    let goto_line = text[..text.find("      goto s").expect("present")].matches('\n').count();
+    let names = |result: &Value| -> Vec<String> {
+        result.as_array().into_iter().flatten().filter_map(|i| i["label"].as_str().map(String::from)).collect()
+    };
+    let mut edited = text.clone();
+    edited = edited.replacen("      goto s on failure retry 2", "      goto ", 1);
+    client
+        .notify("textDocument/didChange", json!({ "textDocument": { "uri": uri, "version": 2 }, "contentChanges": [{ "text": edited }] }));
+    client.diagnostics(&uri);
+    let stations = names(
+        &client.request("textDocument/completion", json!({ "textDocument": doc, "position": { "line": goto_line, "character": 11 } })),
+    );
+    assert_eq!(stations, ["pipetting", "reader", "sealer"]);
+    let units =
+        names(&client.request("textDocument/completion", json!({ "textDocument": doc, "position": position_of(&edited, "250 mm/s", 5) })));
+    assert!(units.contains(&"mm".to_string()) && units.contains(&"mm/s".to_string()) && !units.contains(&"deg".to_string()), "{units:?}");
+    let members = {
+        let with_dot = edited.replacen("      s.receive", "      s.", 1);
+        client.notify(
+            "textDocument/didChange",
+            json!({ "textDocument": { "uri": uri, "version": 3 }, "contentChanges": [{ "text": with_dot.clone() }] }),
+        );
+        client.diagnostics(&uri);
+        names(
+            &client.request("textDocument/completion", json!({ "textDocument": doc, "position": position_of(&with_dot, "      s.\n", 8) })),
+        )
+    };
+    assert!(members.contains(&"handover".to_string()) && members.contains(&"receive".to_string()), "{members:?}");
+
+    // The outline: the lab with its declarations, the protocol.
+    client.notify(
+        "textDocument/didChange",
+        json!({ "textDocument": { "uri": uri, "version": 4 }, "contentChanges": [{ "text": text.clone() }] }),
+    );
+    client.diagnostics(&uri);
+    let symbols = client.request("textDocument/documentSymbol", json!({ "textDocument": doc }));
+    let top: Vec<&str> = symbols.as_array().into_iter().flatten().filter_map(|s| s["name"].as_str()).collect();
+    assert_eq!(top, ["simo_lab", "cmc"]);
+    let lab_children = symbols[0]["children"].as_array().map(Vec::len).unwrap_or(0);
+    assert_eq!(lab_children, 8);
+
+    // Formatting: the example is formatted; a messy version gets one edit back to it.
+    let formatted =
+        client.request("textDocument/formatting", json!({ "textDocument": doc, "options": { "tabSize": 2, "insertSpaces": true } }));
+    assert_eq!(formatted, json!([]));
+    let messy = text.replacen("  repeat cycles {", "  repeat   cycles{", 1);
+    client.notify("textDocument/didChange", json!({ "textDocument": { "uri": uri, "version": 5 }, "contentChanges": [{ "text": messy }] }));
+    client.diagnostics(&uri);
+    let edits =
+        client.request("textDocument/formatting", json!({ "textDocument": doc, "options": { "tabSize": 2, "insertSpaces": true } }));
+    assert_eq!(edits[0]["newText"].as_str(), Some(text.as_str()));
+
+    // Semantic tokens: something for every line that has a keyword.
+    let tokens = client.request("textDocument/semanticTokens/full", json!({ "textDocument": doc }));
+    assert!(tokens["data"].as_array().is_some_and(|d| d.len() > 500 && d.len() % 5 == 0));
+    client.stop();
+}
