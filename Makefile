@@ -5,7 +5,7 @@ CARGO ?= cargo
 LABFLOW := target/release/labflow
 EXAMPLES := protocols/cmc.lab protocols/qr_sort.lab protocols/scanner_pick.lab
 
-.PHONY: all deps build demo test unit lint bench fuzz clean
+.PHONY: all deps build demo test unit lint editor bench fuzz clean
 
 all: build
 
@@ -24,8 +24,16 @@ demo: build
 	$(LABFLOW) dry-run protocols/cmc.lab --runs 1000
 
 # The whole suite: formatting, lints, unit and integration tests (the examples are checked clean
-# by tests/examples.rs).
-test: deps lint unit
+# by tests/examples.rs), the example protocols' formatting, and the VS Code extension's tests
+# when Node is present.
+test: deps lint unit editor
+
+editor:
+	@if command -v npm >/dev/null 2>&1; then \
+	  cd editors/vscode && npm ci --no-audit --no-fund && npm test; \
+	else \
+	  echo "npm not found: skipping the VS Code extension's tests"; \
+	fi
 
 unit:
 	$(CARGO) test --workspace --locked

@@ -80,3 +80,18 @@ fn parameters_can_be_overridden_and_are_checked() {
     let unknown = checked.plan(None, &[("cylces".to_string(), "2".to_string())]).expect_err("refused");
     assert!(unknown.to_string().contains("cycles"), "{unknown}");
 }
+
+#[test]
+fn generated_long_protocols_check_clean() {
+    struct NoFiles;
+    impl labflow_interpreter::loader::FileSystem for NoFiles {
+        fn read(&self, path: &Path) -> std::io::Result<String> {
+            Err(std::io::Error::new(std::io::ErrorKind::NotFound, path.display().to_string()))
+        }
+    }
+    let text = labflow_interpreter::generate::long_protocol(2_000);
+    assert!(text.lines().count() >= 2_000);
+    let checked = labflow_interpreter::check("long.lab", &text, None, &NoFiles);
+    assert!(checked.diagnostics.is_empty(), "{:?}", checked.diagnostics.first());
+    checked.plan(None, &[]).expect("plans");
+}

@@ -6,11 +6,12 @@
 pub mod ast;
 pub mod diagnostic;
 pub mod format;
+pub mod incremental;
 mod parser;
 pub mod span;
 
 pub use diagnostic::{Diagnostic, Label, Severity};
-pub use parser::{parse, parse_expression, MAX_EXPRESSION_DEPTH, MAX_NESTING};
+pub use parser::{parse, parse_expression, parse_statement, MAX_EXPRESSION_DEPTH, MAX_NESTING};
 pub use span::{FileId, Span};
 
 /// The generated pest parser. Public so that tools (the formatter, tests) can walk raw pairs.

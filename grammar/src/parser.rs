@@ -33,6 +33,18 @@ pub fn parse(file: FileId, source: &str) -> Result<Module, Box<Diagnostic>> {
     builder.module(file_pair)
 }
 
+/// Parses one statement written at byte `base` of its file (its spans are file offsets).
+pub fn parse_statement(file: FileId, source: &str, base: usize) -> Result<Stmt, Box<Diagnostic>> {
+    check_nesting(file, source)?;
+    let Ok(mut pairs) = LabParser::parse(Rule::stmt_only, source) else {
+        return Err(Box::new(Diagnostic::error("E0001", "not one statement", Span::new(file, base, base + source.len()), "here")));
+    };
+    let builder = Builder { base, ..Builder::new(file, source) };
+    let top = pairs.next().ok_or_else(|| builder.bug(0, "the parser produced no tree"))?;
+    let stmt = Children::new(top).next().ok_or_else(|| builder.bug(0, "a statement without a tree"))?;
+    builder.stmt(stmt)
+}
+
 /// Parses one expression, such as a parameter value given on the command line.
 pub fn parse_expression(file: FileId, source: &str) -> Result<Expr, Box<Diagnostic>> {
     check_nesting(file, source)?;
@@ -384,7 +396,10 @@ fn trim_trivia(source: &str, start: usize, end: usize) -> usize {
     let Some(text) = source.get(start..end) else { return end };
     let bytes = text.as_bytes();
     let Some(&last) = bytes.last() else { return end };
-    if !last.is_ascii_whitespace() && !text.contains('/') {
+    // Only a span that ends in whitespace or in a comment needs trimming; a comment at the end
+    // is on the span's last line (a `//` comment) or ends it (`*/`).
+    let last_line = &text[text.rfind('\n').map(|i| i + 1).unwrap_or(0)..];
+    if !last.is_ascii_whitespace() && !text.ends_with("*/") && !last_line.contains("//") {
         return end;
     }
     let mut significant = 0;
@@ -428,6 +443,8 @@ fn trim_trivia(source: &str, start: usize, end: usize) -> usize {
 struct Builder<'s> {
     file: FileId,
     source: &'s str,
+    /// Where `source` starts in its file (non-zero when one statement is reparsed).
+    base: usize,
     /// How much deeper the expression being built may go.
     depth_left: std::cell::Cell<usize>,
 }
@@ -537,7 +554,7 @@ impl<'i> Iterator for Children<'i> {
 
 impl<'s> Builder<'s> {
     fn new(file: FileId, source: &'s str) -> Builder<'s> {
-        Builder { file, source, depth_left: std::cell::Cell::new(MAX_EXPRESSION_DEPTH) }
+        Builder { file, source, base: 0, depth_left: std::cell::Cell::new(MAX_EXPRESSION_DEPTH) }
     }
 
     /// Takes `levels` of expression depth for as long as the guard lives.
@@ -548,7 +565,7 @@ impl<'s> Builder<'s> {
                 Diagnostic::error(
                     "E0002",
                     format!("this expression nests deeper than {MAX_EXPRESSION_DEPTH} levels"),
-                    Span::new(self.file, pair.as_span().start(), pair.as_span().start() + 1),
+                    Span::new(self.file, self.base + pair.as_span().start(), self.base + pair.as_span().start() + 1),
                     "too deep from here",
                 )
                 .with_hint("split it with `let` into smaller expressions"),
@@ -561,7 +578,7 @@ impl<'s> Builder<'s> {
     /// The pair's span without the whitespace and comments pest consumed after its last token.
     fn span(&self, pair: &Pair<Rule>) -> Span {
         let s = pair.as_span();
-        Span::new(self.file, s.start(), trim_trivia(self.source, s.start(), s.end()))
+        Span::new(self.file, self.base + s.start(), self.base + trim_trivia(self.source, s.start(), s.end()))
     }
 
     fn bug(&self, offset: usize, what: &str) -> Box<Diagnostic> {

@@ -48,40 +48,108 @@ const UNLOCALIZED: u8 = 1;
 const FRESH: u8 = 2;
 const STALE: u8 = 4;
 
+/// The abstract state at one point of a protocol, packed into words of bits so that joining
+/// two states is one `or` per word: the grippers' possible holds (one word per arm), each
+/// instrument's possible states and localization states (a word per station each), and where the
+/// base may be docked (one word: bit 0 for "not docked", bit 1 + i for station i).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct State {
-    grippers: Vec<BTreeSet<Hold>>,
-    instruments: Vec<u8>,
-    localized: Vec<u8>,
-    /// The station the base is docked at; `None` stands for anywhere else.
-    base_at: BTreeSet<Option<usize>>,
+    words: Vec<u64>,
+    arms: usize,
+    stations: usize,
 }
+
+// Gripper holds, as bits: empty, something unnamed, then one bit per item name.
+const HOLD_EMPTY: u64 = 1;
+const HOLD_SOMETHING: u64 = 2;
+const FIRST_ITEM_BIT: usize = 2;
 
 impl State {
     fn initial(lab: &Lab) -> State {
-        State {
-            grippers: vec![BTreeSet::from([Hold::Empty]); lab.arms.len()],
-            instruments: vec![IDLE; lab.stations.len()],
-            localized: vec![UNLOCALIZED; lab.stations.len()],
-            base_at: BTreeSet::from([None]),
-        }
+        let (arms, stations) = (lab.arms.len(), lab.stations.len());
+        let mut words = vec![HOLD_EMPTY; arms];
+        words.extend(std::iter::repeat_n(u64::from(IDLE), stations));
+        words.extend(std::iter::repeat_n(u64::from(UNLOCALIZED), stations));
+        words.push(1);
+        State { words, arms, stations }
     }
 
     fn join(&self, other: &State) -> State {
-        State {
-            grippers: self.grippers.iter().zip(&other.grippers).map(|(a, b)| a.union(b).cloned().collect()).collect(),
-            instruments: self.instruments.iter().zip(&other.instruments).map(|(a, b)| a | b).collect(),
-            localized: self.localized.iter().zip(&other.localized).map(|(a, b)| a | b).collect(),
-            base_at: self.base_at.union(&other.base_at).cloned().collect(),
+        let mut out = self.clone();
+        out.join_with(other);
+        out
+    }
+
+    fn join_with(&mut self, other: &State) {
+        for (a, b) in self.words.iter_mut().zip(&other.words) {
+            *a |= b;
         }
+    }
+
+    fn holds_bits(&self, arm: usize) -> u64 {
+        self.words[arm]
+    }
+
+    fn set_holds_bits(&mut self, arm: usize, bits: u64) {
+        self.words[arm] = bits;
+    }
+
+    fn instrument(&self, station: usize) -> u8 {
+        self.words[self.arms + station] as u8
+    }
+
+    fn set_instrument(&mut self, station: usize, bits: u8) {
+        self.words[self.arms + station] = u64::from(bits);
+    }
+
+    fn localized(&self, station: usize) -> u8 {
+        self.words[self.arms + self.stations + station] as u8
+    }
+
+    fn set_localized(&mut self, station: usize, bits: u8) {
+        self.words[self.arms + self.stations + station] = u64::from(bits);
+    }
+
+    /// The base moved: every fresh localization is stale now.
+    fn stale_all(&mut self) {
+        for station in 0..self.stations {
+            let bits = self.localized(station);
+            if bits & FRESH != 0 {
+                self.set_localized(station, (bits & !FRESH) | STALE);
+            }
+        }
+    }
+
+    /// Where the base may be docked: `None` for nowhere in particular.
+    fn base_at(&self) -> Vec<Option<usize>> {
+        let word = self.words[self.words.len() - 1];
+        let mut out = Vec::new();
+        if word & 1 != 0 {
+            out.push(None);
+        }
+        for station in 0..self.stations.min(63) {
+            if word & (1 << (station + 1)) != 0 {
+                out.push(Some(station));
+            }
+        }
+        out
+    }
+
+    fn set_base_at(&mut self, at: Option<usize>) {
+        let last = self.words.len() - 1;
+        // Stations past the 63rd are not told apart from "anywhere".
+        self.words[last] = match at {
+            Some(station) if station < 63 => 1 << (station + 1),
+            _ => 1,
+        };
     }
 }
 
 fn join_into(slot: &mut Option<State>, state: State) {
-    *slot = Some(match slot.take() {
-        Some(existing) => existing.join(&state),
-        None => state,
-    });
+    match slot {
+        Some(existing) => existing.join_with(&state),
+        None => *slot = Some(state),
+    }
 }
 
 fn join_all(states: &[State]) -> Option<State> {
@@ -171,6 +239,8 @@ pub struct Checker<'a> {
     collectors: Vec<Option<State>>,
     /// Station and arm pairs whose touch localization error was already predicted.
     predicted: std::collections::HashSet<(usize, usize)>,
+    /// Item names, by the bit they have in a gripper's holds.
+    items: Vec<String>,
 }
 
 impl<'a> Checker<'a> {
@@ -188,6 +258,7 @@ impl<'a> Checker<'a> {
             out_of_fuel: false,
             collectors: Vec::new(),
             predicted: std::collections::HashSet::new(),
+            items: Vec::new(),
         }
     }
 
@@ -197,6 +268,47 @@ impl<'a> Checker<'a> {
 
     fn error(&mut self, code: &'static str, message: impl Into<String>, span: Span, label: impl Into<String>) {
         self.diagnostics.push(Diagnostic::error(code, message, span, label));
+    }
+
+    /// The bit of a hold. Past 62 item names, further names share the "something" bit: the
+    /// checker then cannot tell them apart, but never reports a wrong error because of it.
+    fn hold_bit(&mut self, hold: &Hold) -> u64 {
+        match hold {
+            Hold::Empty => HOLD_EMPTY,
+            Hold::Something => HOLD_SOMETHING,
+            Hold::Item(name) => {
+                let index = match self.items.iter().position(|n| n == name) {
+                    Some(i) => i,
+                    None => {
+                        self.items.push(name.clone());
+                        self.items.len() - 1
+                    }
+                };
+                if index + FIRST_ITEM_BIT < 64 {
+                    1 << (index + FIRST_ITEM_BIT)
+                } else {
+                    HOLD_SOMETHING
+                }
+            }
+        }
+    }
+
+    /// What a gripper may hold, decoded.
+    fn holds(&self, state: &State, arm: usize) -> BTreeSet<Hold> {
+        let bits = state.holds_bits(arm);
+        let mut out = BTreeSet::new();
+        if bits & HOLD_EMPTY != 0 {
+            out.insert(Hold::Empty);
+        }
+        if bits & HOLD_SOMETHING != 0 {
+            out.insert(Hold::Something);
+        }
+        for (i, name) in self.items.iter().enumerate().take(64 - FIRST_ITEM_BIT) {
+            if bits & (1 << (i + FIRST_ITEM_BIT)) != 0 {
+                out.insert(Hold::Item(name.clone()));
+            }
+        }
+        out
     }
 
     fn eval(&mut self, expr: &Expr) -> Typed {
@@ -756,15 +868,11 @@ impl<'a> Checker<'a> {
             return state;
         }
         // The base moves: every localized frame is now stale.
-        for bits in &mut state.localized {
-            if *bits & FRESH != 0 {
-                *bits = (*bits & !FRESH) | STALE;
-            }
-        }
+        state.stale_all();
         let mut failed = state.clone();
-        failed.base_at = BTreeSet::from([None]);
+        failed.set_base_at(None);
         self.may_fail("goto", span, failed);
-        state.base_at = BTreeSet::from([Some(station)]);
+        state.set_base_at(Some(station));
         state
     }
 
@@ -890,9 +998,9 @@ impl<'a> Checker<'a> {
                 .push(Diagnostic::error("E0305", "this localization uses an arm: say which", span, "no arm").with_hint("add `with ARM`"));
         }
         // On a mobile base, the station must be where the base is.
-        if !self.lab.bases.is_empty() && station_model.dock.is_some() && !state.base_at.iter().all(|at| *at == Some(station)) {
-            let elsewhere: Vec<String> = state
-                .base_at
+        let base_at = state.base_at();
+        if !self.lab.bases.is_empty() && station_model.dock.is_some() && !base_at.iter().all(|at| *at == Some(station)) {
+            let elsewhere: Vec<String> = base_at
                 .iter()
                 .filter(|at| **at != Some(station))
                 .map(|at| match at {
@@ -900,7 +1008,7 @@ impl<'a> Checker<'a> {
                     None => "not docked".to_string(),
                 })
                 .collect();
-            let may = if state.base_at.contains(&Some(station)) { "may be" } else { "is" };
+            let may = if base_at.contains(&Some(station)) { "may be" } else { "is" };
             self.diagnostics.push(
                 Diagnostic::error(
                     "E0306",
@@ -917,7 +1025,7 @@ impl<'a> Checker<'a> {
             }
         }
         self.may_fail("localize", span, state.clone());
-        state.localized[station] = FRESH;
+        state.set_localized(station, FRESH);
         state
     }
 
@@ -993,7 +1101,7 @@ impl<'a> Checker<'a> {
                 ActionRole::Run => (LOADED, DONE, "loaded with a plate"),
                 ActionRole::Give => (if station_model.has_role(ActionRole::Run) { DONE } else { LOADED }, GIVING, "done with its plate"),
             };
-            let current = state.instruments[station];
+            let current = state.instrument(station);
             if current & !allowed != 0 {
                 let may = if current & allowed != 0 { "may be" } else { "is" };
                 self.diagnostics.push(
@@ -1011,7 +1119,7 @@ impl<'a> Checker<'a> {
                 );
             }
             self.may_fail("action", target.span, state.clone());
-            state.instruments[station] = next;
+            state.set_instrument(station, next);
             return state;
         }
         self.may_fail("action", target.span, state.clone());
@@ -1045,7 +1153,7 @@ impl<'a> Checker<'a> {
         }
         if let Frame::Inst(station) | Frame::Marker(station) = &frame {
             if let Some(index) = self.lab.stations.iter().position(|s| s.name == *station) {
-                let bits = state.localized[index];
+                let bits = state.localized(index);
                 if bits & UNLOCALIZED != 0 {
                     let may = if bits & !UNLOCALIZED != 0 { "may not be" } else { "is not" };
                     self.diagnostics.push(
@@ -1251,7 +1359,7 @@ impl<'a> Checker<'a> {
         if self.gripper_of(arm_index, arm.span).is_none() {
             return state;
         }
-        let holds = &state.grippers[arm_index];
+        let holds = self.holds(&state, arm_index);
         if holds.iter().any(|h| *h != Hold::Empty) {
             let what: Vec<String> = holds.iter().filter(|h| **h != Hold::Empty).map(hold_words).collect();
             let may = if holds.contains(&Hold::Empty) { "may already hold" } else { "already holds" };
@@ -1264,7 +1372,8 @@ impl<'a> Checker<'a> {
         if let Some(station) = station {
             self.instrument_handover(station, false, from.span, &mut state);
         }
-        state.grippers[arm_index] = BTreeSet::from([name.map(Hold::Item).unwrap_or(Hold::Something)]);
+        let bits = self.hold_bit(&name.map(Hold::Item).unwrap_or(Hold::Something));
+        state.set_holds_bits(arm_index, bits);
         state
     }
 
@@ -1295,7 +1404,7 @@ impl<'a> Checker<'a> {
         } else {
             (LOADED, IDLE, "loaded")
         };
-        let current = state.instruments[station];
+        let current = state.instrument(station);
         if current & !allowed != 0 {
             let may = if current & allowed != 0 { "may be" } else { "is" };
             self.diagnostics.push(
@@ -1313,7 +1422,7 @@ impl<'a> Checker<'a> {
                 .with_hint("an instrument goes receive → place → run → give → pick"),
             );
         }
-        state.instruments[station] = next;
+        state.set_instrument(station, next);
     }
 
     fn place(&mut self, item: &Ident, at: &Expr, arm: &Ident, span: Span, mut state: State) -> State {
@@ -1343,7 +1452,7 @@ impl<'a> Checker<'a> {
         if self.gripper_of(arm_index, arm.span).is_none() {
             return state;
         }
-        let holds = state.grippers[arm_index].clone();
+        let holds = self.holds(&state, arm_index);
         let this = Hold::Item(item.name.clone());
         if holds.contains(&Hold::Empty) {
             let may = if holds.len() > 1 { "may be empty" } else { "is empty" };
@@ -1370,7 +1479,7 @@ impl<'a> Checker<'a> {
         if let Some(station) = station {
             self.instrument_handover(station, true, at.span, &mut state);
         }
-        state.grippers[arm_index] = BTreeSet::from([Hold::Empty]);
+        state.set_holds_bits(arm_index, HOLD_EMPTY);
         state
     }
 
@@ -1380,14 +1489,15 @@ impl<'a> Checker<'a> {
         if self.gripper_of(arm_index, arm.span).is_none() {
             return state;
         }
-        let holds = &state.grippers[arm_index];
+        let holds = self.holds(&state, arm_index);
         if holds.iter().any(|h| *h != Hold::Empty) {
             let what: Vec<String> = holds.iter().filter(|h| **h != Hold::Empty).map(hold_words).collect();
             let may = if holds.contains(&Hold::Empty) { "may already hold" } else { "already holds" };
             self.error("E0402", format!("`{}` {may} {} here", arm.name, what.join(" or ")), span, "gripper not empty");
         }
         self.may_fail("grip", span, state.clone());
-        state.grippers[arm_index] = BTreeSet::from([name.map(Hold::Item).unwrap_or(Hold::Something)]);
+        let bits = self.hold_bit(&name.map(Hold::Item).unwrap_or(Hold::Something));
+        state.set_holds_bits(arm_index, bits);
         state
     }
 
@@ -1396,7 +1506,7 @@ impl<'a> Checker<'a> {
         if self.gripper_of(arm_index, arm.span).is_none() {
             return state;
         }
-        let holds = state.grippers[arm_index].clone();
+        let holds = self.holds(&state, arm_index);
         if holds.contains(&Hold::Empty) {
             let may = if holds.len() > 1 { "may be empty" } else { "is empty" };
             self.error("E0401", format!("`{}`'s gripper {may} here, so there is nothing to release", arm.name), span, "nothing to release");
@@ -1412,7 +1522,7 @@ impl<'a> Checker<'a> {
                 );
             }
         }
-        state.grippers[arm_index] = BTreeSet::from([Hold::Empty]);
+        state.set_holds_bits(arm_index, HOLD_EMPTY);
         state
     }
 

@@ -12,6 +12,7 @@ pub mod dryrun;
 pub mod eval;
 pub mod exec;
 pub mod frames;
+pub mod generate;
 pub mod lab;
 pub mod loader;
 pub mod plan;
@@ -149,6 +150,11 @@ fn evaluate_constant(lab: &model::Lab, symbols: &Symbols, expr: &labflow_grammar
 pub fn check(root_name: &str, root_text: &str, root_path: Option<&Path>, fs: &dyn FileSystem) -> Checked {
     let loaded = loader::load(root_name, root_text, root_path, fs);
     check_loaded(loaded)
+}
+
+/// Checks a program whose root file is already parsed (see [`loader::load_with_tree`]).
+pub fn check_tree(root_name: &str, root_text: &str, root_path: Option<&Path>, fs: &dyn FileSystem, tree: grammar::ast::Module) -> Checked {
+    check_loaded(loader::load_with_tree(root_name, root_text, root_path, fs, Some(tree)))
 }
 
 /// Reads and checks a file. Fails only when the root file cannot be read.

@@ -74,12 +74,27 @@ enum ModuleKey {
 
 /// Loads `root_name` with the text `root_text`, then every module it imports.
 pub fn load(root_name: &str, root_text: &str, root_path: Option<&Path>, fs: &dyn FileSystem) -> Loaded {
+    load_with_tree(root_name, root_text, root_path, fs, None)
+}
+
+/// As [`load`], with the root's tree already parsed (an editor's incremental reparse). The
+/// tree must be the parse of `root_text` with file id 0.
+pub fn load_with_tree(
+    root_name: &str,
+    root_text: &str,
+    root_path: Option<&Path>,
+    fs: &dyn FileSystem,
+    root_tree: Option<ast::Module>,
+) -> Loaded {
     let mut loader = Loader { loaded: Loaded::default(), keys: HashMap::new(), fs };
     let key = match root_path {
         Some(path) => ModuleKey::File(normalize(path)),
         None => ModuleKey::File(PathBuf::from(root_name)),
     };
-    let root = loader.add_module(key, root_name.to_string(), root_text.to_string(), root_path.map(Path::to_path_buf), false);
+    let root = match root_tree {
+        Some(tree) => loader.add_parsed(key, root_name.to_string(), root_text.to_string(), root_path.map(Path::to_path_buf), tree),
+        None => loader.add_module(key, root_name.to_string(), root_text.to_string(), root_path.map(Path::to_path_buf), false),
+    };
     let mut queue = vec![root];
     while let Some(index) = queue.pop() {
         let uses = loader.uses_of(index);
@@ -115,6 +130,14 @@ impl Loader<'_> {
         };
         let index = self.loaded.modules.len();
         self.loaded.modules.push(LoadedModule { file, name, is_std, ast, imports: Vec::new() });
+        self.keys.insert(key, index);
+        index
+    }
+
+    fn add_parsed(&mut self, key: ModuleKey, name: String, text: String, origin: Option<PathBuf>, tree: ast::Module) -> usize {
+        let file = self.loaded.sources.add(SourceFile::new(name.clone(), text, origin));
+        let index = self.loaded.modules.len();
+        self.loaded.modules.push(LoadedModule { file, name, is_std: false, ast: Some(tree), imports: Vec::new() });
         self.keys.insert(key, index);
         index
     }

@@ -98,6 +98,15 @@ pub(crate) struct Document {
     pub last_good: Option<Checked>,
 }
 
+impl Document {
+    /// The current analysis's root tree, taken out (the analysis is about to be replaced), if it
+    /// parsed.
+    fn take_tree(&mut self) -> Option<labflow_grammar::ast::Module> {
+        let analysis = self.analysis.as_mut()?;
+        analysis.loaded.modules.first_mut()?.ast.take()
+    }
+}
+
 pub(crate) struct Server {
     pub documents: HashMap<String, Document>,
     /// Where the embedded standard library is written out, so that definitions in it can be opened.
@@ -165,14 +174,30 @@ impl Server {
             }
             notifications::DidChangeTextDocument::METHOD => {
                 let Ok(params) = serde_json::from_value::<DidChangeTextDocumentParams>(notification.params) else { return Vec::new() };
-                let Some(doc) = self.documents.get_mut(params.text_document.uri.as_str()) else { return Vec::new() };
+                let key = params.text_document.uri.as_str().to_string();
+                let Some(doc) = self.documents.get_mut(&key) else { return Vec::new() };
+                let old_text = doc.text.clone();
+                let single_range = params.content_changes.len() == 1 && params.content_changes[0].range.is_some();
+                let mut edited = None;
                 for change in params.content_changes {
                     match change.range {
-                        Some(range) => text::apply_change(&mut doc.text, range, &change.text),
+                        Some(range) => {
+                            let (start, end) = text::apply_change(&mut doc.text, range, &change.text);
+                            edited = Some((start, end));
+                        }
                         None => doc.text = change.text,
                     }
                 }
-                self.analyze_all()
+                // One edit inside one statement: reparse that statement, keep the rest of the tree.
+                let tree = match (single_range, edited) {
+                    (true, Some((start, end))) => doc.take_tree().and_then(|mut tree| {
+                        labflow_grammar::incremental::reparse(&mut tree, &old_text, &doc.text, start, end).then_some(tree)
+                    }),
+                    _ => None,
+                };
+                let mut out: Vec<Notification> = self.analyze(&key, tree).into_iter().collect();
+                out.extend(self.analyze_others(&key));
+                out
             }
             notifications::DidSaveTextDocument::METHOD => self.analyze_all(),
             notifications::DidCloseTextDocument::METHOD => {
@@ -189,29 +214,54 @@ impl Server {
     /// the diagnostics to publish.
     fn analyze_all(&mut self) -> Vec<Notification> {
         let keys: Vec<String> = self.documents.keys().cloned().collect();
-        let mut out = Vec::new();
-        for key in keys {
-            let checked = {
-                let overlay = Overlay { documents: &self.documents };
-                let Some(doc) = self.documents.get(&key) else { continue };
-                let name = doc.path.display().to_string();
-                labflow_interpreter::check(&name, &doc.text, Some(&doc.path), &overlay)
-            };
-            let Some(doc) = self.documents.get_mut(&key) else { continue };
-            let diagnostics = features::diagnostics(doc, &checked, self.stdlib_dir.as_deref());
-            let parsed = checked.loaded.modules.first().is_some_and(|m| m.ast.is_some());
-            if parsed {
-                doc.last_good = None;
-            } else if doc.last_good.is_none() {
-                doc.last_good = doc.analysis.take();
-            }
-            doc.analysis = Some(checked);
-            out.push(Notification::new(
-                notifications::PublishDiagnostics::METHOD.to_string(),
-                PublishDiagnosticsParams { uri: doc.uri.clone(), diagnostics, version: None },
-            ));
+        keys.iter().filter_map(|key| self.analyze(key, None)).collect()
+    }
+
+    /// Checks the documents other than `changed` that import it.
+    fn analyze_others(&mut self, changed: &str) -> Vec<Notification> {
+        let changed_path = self.documents.get(changed).map(|d| d.path.clone());
+        let mut out: Vec<Notification> = Vec::new();
+        let dependents: Vec<String> = self
+            .documents
+            .iter()
+            .filter(|(key, doc)| {
+                key.as_str() != changed
+                    && doc.analysis.as_ref().is_some_and(|a| a.sources.files().any(|(_, f)| f.origin.is_some() && f.origin == changed_path))
+            })
+            .map(|(key, _)| key.clone())
+            .collect();
+        for key in dependents {
+            out.extend(self.analyze(&key, None));
         }
         out
+    }
+
+    /// Checks one document (from its tree, when an edit kept it) and returns its diagnostics.
+    fn analyze(&mut self, key: &str, tree: Option<labflow_grammar::ast::Module>) -> Option<Notification> {
+        let checked = {
+            let overlay = Overlay { documents: &self.documents };
+            let doc = self.documents.get(key)?;
+            let name = doc.path.display().to_string();
+            match tree {
+                Some(tree) => labflow_interpreter::check_tree(&name, &doc.text, Some(&doc.path), &overlay, tree),
+                None => labflow_interpreter::check(&name, &doc.text, Some(&doc.path), &overlay),
+            }
+        };
+        let doc = self.documents.get_mut(key)?;
+        let diagnostics = features::diagnostics(doc, &checked, self.stdlib_dir.as_deref());
+        let parsed = checked.loaded.modules.first().is_some_and(|m| m.ast.is_some());
+        if parsed {
+            doc.last_good = None;
+        } else if doc.last_good.as_ref().is_none()
+            && doc.analysis.as_ref().is_some_and(|a| a.loaded.modules.first().is_some_and(|m| m.ast.is_some()))
+        {
+            doc.last_good = doc.analysis.take();
+        }
+        doc.analysis = Some(checked);
+        Some(Notification::new(
+            notifications::PublishDiagnostics::METHOD.to_string(),
+            PublishDiagnosticsParams { uri: doc.uri.clone(), diagnostics, version: None },
+        ))
     }
 
     pub(crate) fn document(&self, uri: &Uri) -> Option<&Document> {

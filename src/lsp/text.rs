@@ -60,12 +60,33 @@ pub fn offset(file: &SourceFile, position: Position) -> usize {
     file.utf16_offset(position.line as usize, position.character as usize)
 }
 
-/// Applies an incremental change to a buffer.
-pub fn apply_change(text: &mut String, range: Range, replacement: &str) {
-    let file = SourceFile::new("", text.clone(), None);
-    let start = offset(&file, range.start);
-    let end = offset(&file, range.end).max(start);
+/// Applies an incremental change to a buffer; returns the byte range it replaced.
+pub fn apply_change(text: &mut String, range: Range, replacement: &str) -> (usize, usize) {
+    let start = offset_in(text, range.start);
+    let end = offset_in(text, range.end).max(start);
     text.replace_range(start..end, replacement);
+    (start, end)
+}
+
+/// A position's byte offset, without building a line table (one edit touches one place).
+fn offset_in(text: &str, position: Position) -> usize {
+    let mut line_start = 0;
+    for _ in 0..position.line {
+        match text[line_start..].find('\n') {
+            Some(i) => line_start += i + 1,
+            None => return text.len(),
+        }
+    }
+    let rest = &text[line_start..];
+    let line_end = rest.find('\n').unwrap_or(rest.len());
+    let mut units = 0;
+    for (i, c) in rest[..line_end].char_indices() {
+        if units >= position.character as usize {
+            return line_start + i;
+        }
+        units += c.len_utf16();
+    }
+    line_start + line_end
 }
 
 #[cfg(test)]
