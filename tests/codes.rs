@@ -4,12 +4,18 @@ use labflow_interpreter::codes::CODES;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
-/// Every `"E1234"` or `"W1234"` string literal in the sources of the crates that emit diagnostics.
+/// Every `"E1234"` or `"W1234"` string literal in the sources (and subfolders) of the crates that
+/// emit diagnostics.
 fn emitted_codes() -> BTreeSet<String> {
     let mut codes = BTreeSet::new();
-    for dir in ["grammar/src", "interpreter/src"] {
-        for entry in std::fs::read_dir(dir).expect("source directory") {
+    let mut dirs: Vec<std::path::PathBuf> = vec!["grammar/src".into(), "interpreter/src".into()];
+    while let Some(dir) = dirs.pop() {
+        for entry in std::fs::read_dir(&dir).expect("source directory") {
             let path = entry.expect("entry").path();
+            if path.is_dir() {
+                dirs.push(path);
+                continue;
+            }
             if path.extension().is_none_or(|e| e != "rs") || path.ends_with("codes.rs") {
                 continue;
             }

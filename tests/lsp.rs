@@ -235,3 +235,30 @@ fn hover_definition_references_completion_symbols_formatting() {
     assert!(tokens["data"].as_array().is_some_and(|d| d.len() > 500 && d.len() % 5 == 0));
     client.stop();
 }
+
+#[test]
+fn script_functions_show_their_signature_and_script_errors_their_place() {
+    let mut client = Client::start();
+    let text = std::fs::read_to_string("protocols/qr_sort.lab").expect("readable");
+    let uri = uri_of("protocols/qr_sort.lab");
+    client.notify("textDocument/didOpen", json!({ "textDocument": { "uri": uri, "languageId": "lab", "version": 1, "text": text } }));
+    assert!(client.diagnostics(&uri).is_empty(), "the example is clean");
+    let doc = json!({ "uri": uri });
+    // Hover on the call: its type, and the signature with the function's documentation.
+    let hover = client.request("textDocument/hover", json!({ "textDocument": doc, "position": position_of(&text, "bin_for(item.label)", 2) }));
+    let value = hover["contents"]["value"].as_str().expect("markdown");
+    assert!(value.contains("script fn bin_for(label: text) -> text"), "{value}");
+    assert!(value.contains("reject bin"), "{value}");
+    // Go to definition from the call lands on the declaration.
+    let definition =
+        client.request("textDocument/definition", json!({ "textDocument": doc, "position": position_of(&text, "bin_for(item.label)", 2) }));
+    assert_eq!(definition["range"]["start"], position_of(&text, "bin_for(label", 0));
+    // A Rhai mistake in the body is a diagnostic where it is.
+    let broken = text.replacen("l.make_upper();", "l.make_uper();", 1);
+    client
+        .notify("textDocument/didChange", json!({ "textDocument": { "uri": uri, "version": 2 }, "contentChanges": [{ "text": broken }] }));
+    let diagnostics = client.diagnostics(&uri);
+    let e0802 = diagnostics.iter().find(|d| d["code"] == "E0802").expect("E0802 reported");
+    assert_eq!(e0802["range"]["start"], position_of(&broken, "make_uper", 0));
+    client.stop();
+}

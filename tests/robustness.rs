@@ -278,8 +278,8 @@ fn long_operator_chains_are_refused_before_they_nest_too_deep() {
     for chain in [
         "-".repeat(100_000) + "1",
         "not ".repeat(100_000) + "true",
-        "1".to_string() + &" + 1".repeat(100_000),
-        "x".to_string() + &".y".repeat(100_000),
+        "1".to_string() + " + 1".repeat(100_000).as_str(),
+        "x".to_string() + ".y".repeat(100_000).as_str(),
     ] {
         let input = format!("protocol p() {{ let x = {chain} }}");
         let checked = labflow_interpreter::check("chain.lab", &input, None, &NoFiles);

@@ -89,6 +89,47 @@ pub struct Lab {
     pub scanners: Vec<Scanner>,
     pub buttons: Vec<Button>,
     pub labware: Vec<Labware>,
+    /// The sandbox of the protocol's script functions.
+    #[serde(default)]
+    pub script_limits: ScriptLimits,
+}
+
+/// What a script function may use before it is stopped (`scripts NAME { ... }` in the lab).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ScriptLimits {
+    /// Rhai operations per call.
+    pub operations: u64,
+    /// Nested function calls.
+    pub call_depth: usize,
+    /// Characters in one string.
+    pub string_size: usize,
+    /// Items in one array.
+    pub array_size: usize,
+    /// Entries in one map.
+    pub map_size: usize,
+    /// Wall time per call, ms.
+    pub time_ms: u64,
+    /// Memory one call may allocate, MiB (enforced where the counting allocator is installed).
+    #[serde(default = "default_memory_mb")]
+    pub memory_mb: u64,
+}
+
+fn default_memory_mb() -> u64 {
+    64
+}
+
+impl Default for ScriptLimits {
+    fn default() -> ScriptLimits {
+        ScriptLimits {
+            operations: 1_000_000,
+            call_depth: 32,
+            string_size: 65_536,
+            array_size: 10_000,
+            map_size: 10_000,
+            time_ms: 1_000,
+            memory_mb: default_memory_mb(),
+        }
+    }
 }
 
 impl Lab {

@@ -27,6 +27,7 @@ pub enum Item {
     Lab(Lab),
     Protocol(Protocol),
     Decl(Decl),
+    Script(ScriptFn),
 }
 
 /// `use std::labware::microplate_96`, `use std::arms::{ur5e, mg400}`, `use std::labware::*`
@@ -34,6 +35,8 @@ pub enum Item {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Use {
     pub target: UseTarget,
+    /// For a Rhai file: the signatures of the functions taken from it (`use "f.rhai" { fn ... }`).
+    pub functions: Vec<ScriptFn>,
     pub span: Span,
 }
 
@@ -197,11 +200,41 @@ pub struct Param {
     pub span: Span,
 }
 
-/// `count`, `length`, `list<pose>`.
+/// `count`, `length`, `list<pose>`, `pose in r1.base`.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct TypeExpr {
     pub name: Ident,
     pub args: Vec<TypeExpr>,
+    /// `in FRAME`, for poses.
+    pub frame: Option<Path>,
+    pub span: Span,
+}
+
+/// `script fn NAME(params) -> TYPE { rhai }`, or, inside `use "file.rhai" { ... }`, the signature
+/// `fn NAME(params) -> TYPE` of a function the file defines.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ScriptFn {
+    pub name: Ident,
+    pub params: Vec<ScriptParam>,
+    pub ret: TypeExpr,
+    /// The Rhai body; `None` for a signature of a function in a Rhai file.
+    pub body: Option<ScriptBody>,
+    pub doc: Option<String>,
+    pub span: Span,
+}
+
+/// `NAME: TYPE` of a script function.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct ScriptParam {
+    pub name: Ident,
+    pub ty: TypeExpr,
+    pub span: Span,
+}
+
+/// The Rhai text between a script function's braces, verbatim; `span` covers exactly that text.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct ScriptBody {
+    pub text: String,
     pub span: Span,
 }
 

@@ -17,7 +17,16 @@ pub const WIDTH: usize = 100;
 /// Formats a file, or returns its syntax error.
 pub fn format(source: &str) -> Result<String, Box<Diagnostic>> {
     let module = crate::parse(FileId(0), source)?;
-    let comments = comments(source);
+    // Script bodies are Rhai, printed verbatim with their comments.
+    let verbatim: Vec<(usize, usize)> = module
+        .items
+        .iter()
+        .filter_map(|item| match item {
+            Item::Script(ScriptFn { body: Some(body), .. }) => Some((body.span.start as usize, body.span.end as usize)),
+            _ => None,
+        })
+        .collect();
+    let comments = comments(source, &verbatim);
     let mut printer = Printer { source, comments, next_comment: 0, out: String::new(), indent: 0 };
     printer.module(&module);
     Ok(printer.finish())
@@ -30,12 +39,23 @@ struct Comment {
 }
 
 /// Every comment in the source, in order, found with the same rules as the grammar's: strings
-/// are skipped, `//` runs to the end of the line, `/* */` does not nest.
-fn comments(source: &str) -> Vec<Comment> {
+/// are skipped, `//` runs to the end of the line, `/* */` does not nest. The `verbatim` ranges
+/// (script bodies, sorted) are not Lab and are skipped.
+fn comments(source: &str, verbatim: &[(usize, usize)]) -> Vec<Comment> {
     let bytes = source.as_bytes();
     let mut out = Vec::new();
     let mut i = 0;
+    let mut skip = verbatim.iter().peekable();
     while i < bytes.len() {
+        while skip.peek().is_some_and(|(_, end)| *end <= i) {
+            skip.next();
+        }
+        if let Some((start, end)) = skip.peek() {
+            if *start <= i {
+                i = *end;
+                continue;
+            }
+        }
         match bytes[i] {
             b'"' => {
                 i += 1;
@@ -184,6 +204,7 @@ impl Printer<'_> {
                 Item::Lab(lab) => self.lab(lab),
                 Item::Protocol(p) => self.protocol(p),
                 Item::Decl(d) => self.decl(d),
+                Item::Script(f) => self.script_fn(f),
             }
             self.trailing(item_span(item).end as usize);
             previous = Some(item);
@@ -215,7 +236,29 @@ impl Printer<'_> {
                 text
             }
         };
-        self.line(&text);
+        if u.functions.is_empty() {
+            self.line(&text);
+            return;
+        }
+        self.line(&format!("{text} {{"));
+        self.indent += 1;
+        for f in &u.functions {
+            self.open_node(f.span.start as usize);
+            self.line(&script_signature("fn", f));
+            self.trailing(f.span.end as usize);
+        }
+        self.flush_comments(u.span.end as usize);
+        self.indent -= 1;
+        self.line("}");
+    }
+
+    /// The signature as written, and the Rhai body exactly as in the source.
+    fn script_fn(&mut self, f: &ScriptFn) {
+        let head = script_signature("script fn", f);
+        match &f.body {
+            Some(body) => self.line(&format!("{head} {{{}}}", body.text)),
+            None => self.line(&head),
+        }
     }
 
     fn lab(&mut self, lab: &Lab) {
@@ -557,7 +600,13 @@ fn item_span(item: &Item) -> crate::Span {
         Item::Lab(l) => l.span,
         Item::Protocol(p) => p.span,
         Item::Decl(d) => d.span,
+        Item::Script(f) => f.span,
     }
+}
+
+fn script_signature(keyword: &str, f: &ScriptFn) -> String {
+    let params: Vec<String> = f.params.iter().map(|p| format!("{}: {}", p.name.name, type_text(&p.ty))).collect();
+    format!("{keyword} {}({}) -> {}", f.name.name, params.join(", "), type_text(&f.ret))
 }
 
 fn entry_span(entry: &Entry) -> crate::Span {
@@ -569,11 +618,15 @@ fn entry_span(entry: &Entry) -> crate::Span {
 }
 
 fn type_text(ty: &TypeExpr) -> String {
-    if ty.args.is_empty() {
-        return ty.name.name.clone();
+    let mut text = ty.name.name.clone();
+    if !ty.args.is_empty() {
+        let args: Vec<String> = ty.args.iter().map(type_text).collect();
+        text = format!("{text}<{}>", args.join(", "));
     }
-    let args: Vec<String> = ty.args.iter().map(type_text).collect();
-    format!("{}<{}>", ty.name.name, args.join(", "))
+    if let Some(frame) = &ty.frame {
+        text = format!("{text} in {}", frame.display());
+    }
+    text
 }
 
 fn item_text(item: &ItemDecl) -> String {

@@ -123,6 +123,7 @@ fn walk_module(m: &mut Module, f: &mut impl FnMut(&mut Span)) {
                     }
                     UseTarget::File { span, .. } => f(span),
                 }
+                u.functions.iter_mut().for_each(|s| walk_script(s, f));
             }
             Item::Lab(lab) => {
                 f(&mut lab.span);
@@ -143,7 +144,22 @@ fn walk_module(m: &mut Module, f: &mut impl FnMut(&mut Span)) {
                 walk_body(&mut p.body, f);
             }
             Item::Decl(d) => walk_decl(d, f),
+            Item::Script(s) => walk_script(s, f),
         }
+    }
+}
+
+fn walk_script(s: &mut ScriptFn, f: &mut impl FnMut(&mut Span)) {
+    f(&mut s.span);
+    f(&mut s.name.span);
+    for param in &mut s.params {
+        f(&mut param.span);
+        f(&mut param.name.span);
+        walk_type(&mut param.ty, f);
+    }
+    walk_type(&mut s.ret, f);
+    if let Some(body) = &mut s.body {
+        f(&mut body.span);
     }
 }
 
@@ -151,6 +167,9 @@ fn walk_type(t: &mut TypeExpr, f: &mut impl FnMut(&mut Span)) {
     f(&mut t.span);
     f(&mut t.name.span);
     t.args.iter_mut().for_each(|a| walk_type(a, f));
+    if let Some(frame) = &mut t.frame {
+        walk_path(frame, f);
+    }
 }
 
 fn walk_decl(d: &mut Decl, f: &mut impl FnMut(&mut Span)) {

@@ -505,6 +505,8 @@ fn is_keyword(rule: Rule) -> bool {
             | Rule::kw_takes
             | Rule::kw_as
             | Rule::kw_of
+            | Rule::kw_script
+            | Rule::kw_fn
     )
 }
 
@@ -632,6 +634,7 @@ impl<'s> Builder<'s> {
                 Rule::lab_decl => items.push(Item::Lab(self.lab(child)?)),
                 Rule::protocol_decl => items.push(Item::Protocol(self.protocol(child)?)),
                 Rule::decl => items.push(Item::Decl(self.decl(child)?)),
+                Rule::script_decl => items.push(Item::Script(self.script_fn(child)?)),
                 Rule::EOI => {}
                 _ => return Err(self.unexpected(&child)),
             }
@@ -643,6 +646,12 @@ impl<'s> Builder<'s> {
         let span = self.span(&pair);
         let mut children = Children::new(pair);
         let target = children.expect(self)?;
+        let mut functions = Vec::new();
+        if let Some(sigs) = children.take_rule(Rule::script_sigs) {
+            for sig in Children::new(sigs) {
+                functions.push(self.script_fn(sig)?);
+            }
+        }
         let target = match target.as_rule() {
             Rule::string => {
                 let span = self.span(&target);
@@ -663,7 +672,7 @@ impl<'s> Builder<'s> {
             }
             _ => return Err(self.unexpected(&target)),
         };
-        Ok(Use { target, span })
+        Ok(Use { target, functions, span })
     }
 
     fn lab(&self, pair: Pair<Rule>) -> BuildResult<Lab> {
@@ -802,8 +811,42 @@ impl<'s> Builder<'s> {
         let span = self.span(&pair);
         let mut children = Children::new(pair);
         let name = self.ident(children.expect(self)?);
-        let args = children.map(|a| self.type_expr(a)).collect::<BuildResult<Vec<_>>>()?;
-        Ok(TypeExpr { name, args, span })
+        let mut args = Vec::new();
+        let mut frame = None;
+        for child in children {
+            match child.as_rule() {
+                Rule::type_expr => args.push(self.type_expr(child)?),
+                Rule::frame_path => frame = Some(self.path(child)),
+                _ => return Err(self.unexpected(&child)),
+            }
+        }
+        Ok(TypeExpr { name, args, frame, span })
+    }
+
+    /// `script fn ...` with its body, or a `fn ...` signature inside `use "f.rhai" { }`.
+    fn script_fn(&self, pair: Pair<Rule>) -> BuildResult<ScriptFn> {
+        let span = self.span(&pair);
+        let doc = self.doc_before(pair.as_span().start());
+        let mut children = Children::new(pair);
+        let name = self.ident(children.expect(self)?);
+        let mut params = Vec::new();
+        for param in Children::new(children.expect(self)?) {
+            let span = self.span(&param);
+            let mut c = Children::new(param);
+            let name = self.ident(c.expect(self)?);
+            let ty = self.type_expr(c.expect(self)?)?;
+            params.push(ScriptParam { name, ty, span });
+        }
+        let ret = self.type_expr(children.expect(self)?)?;
+        let body = match children.next() {
+            Some(body) => {
+                let text = Children::new(body).expect(self)?;
+                let s = text.as_span();
+                Some(ScriptBody { text: text.as_str().to_string(), span: Span::new(self.file, self.base + s.start(), self.base + s.end()) })
+            }
+            None => None,
+        };
+        Ok(ScriptFn { name, params, ret, body, doc, span })
     }
 
     fn body(&self, pair: Pair<Rule>) -> BuildResult<Body> {

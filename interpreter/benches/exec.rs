@@ -1,10 +1,13 @@
 //! The executor and the simulated lab: a dry-run of the five-cycle CMC protocol, the executor's
-//! own cost per step, and Monte Carlo throughput.
+//! own cost per step, Monte Carlo throughput, and the cost of a script function: one call, and
+//! compiling a program's scripts (what each run and each check pays once).
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use labflow_interpreter::dryrun::{dry_run, monte_carlo, DryRunOptions};
 use labflow_interpreter::loader::DiskFileSystem;
+use labflow_interpreter::exec::value::RtValue;
 use labflow_interpreter::plan::{Expr, Plan, PlanValue, Resource, Step, StepKind};
+use labflow_interpreter::script::ScriptRuntime;
 use labflow_interpreter::source::Location;
 use std::hint::black_box;
 use std::path::Path;
@@ -36,6 +39,7 @@ fn trivial(n: usize) -> Plan {
         params: Vec::new(),
         lab: Default::default(),
         steps,
+        scripts: Default::default(),
     }
 }
 
@@ -67,6 +71,20 @@ fn bench(c: &mut Criterion) {
     group.sample_size(10);
     group.throughput(Throughput::Elements(1000));
     group.bench_function("1,000 CMC runs on 2 threads", |b| b.iter(|| monte_carlo(&plan, &options, 1000, 2, &|_| {}).runs));
+    group.finish();
+
+    let qr = {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../protocols/qr_sort.lab");
+        labflow_interpreter::check_file(&path, &DiskFileSystem).expect("readable").plan(None, &[]).expect("plans")
+    };
+    let limits = qr.lab.script_limits;
+    let mut group = c.benchmark_group("scripts");
+    group.bench_function("compile the QR protocol's scripts", |b| {
+        b.iter(|| ScriptRuntime::new(black_box(&qr.scripts), &limits, 0).expect("compiles"))
+    });
+    let runtime = ScriptRuntime::new(&qr.scripts, &limits, 0).expect("compiles");
+    let label = [RtValue::Text(" c ".to_string())];
+    group.bench_function("one call of bin_for", |b| b.iter(|| runtime.call("bin_for", black_box(&label)).expect("runs")));
     group.finish();
 }
 

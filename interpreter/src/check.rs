@@ -198,6 +198,14 @@ impl Names for ProtocolNames<'_> {
         None
     }
 
+    fn scripts(&self) -> Option<std::sync::Arc<crate::script::compile::Scripts>> {
+        self.symbols.compiled_scripts.clone()
+    }
+
+    fn reference(&mut self, use_span: Span, def_span: Span) {
+        self.references.push(Reference { use_span, def_span });
+    }
+
     fn candidates(&self) -> Vec<String> {
         let mut names: Vec<String> = self.scopes.iter().flat_map(|s| s.keys().cloned()).collect();
         names.extend(self.symbols.entities.iter().map(|e| e.name.clone()));
@@ -387,6 +395,8 @@ impl<'a> Checker<'a> {
 
     /// The type a parameter or `let` annotation names.
     pub fn type_expr(&mut self, ty: &ast::TypeExpr) -> Option<Ty> {
+        const WORDS: [&str; 14] =
+            ["count", "number", "text", "bool", "length", "angle", "duration", "force", "speed", "mass", "pixels", "pose", "list", "map"];
         let simple = match ty.name.name.as_str() {
             "count" => Some(Ty::Count),
             "number" => Some(Ty::Number),
@@ -398,29 +408,46 @@ impl<'a> Checker<'a> {
             "force" => Some(Ty::Quantity(Dim::FORCE)),
             "speed" => Some(Ty::Quantity(Dim::SPEED)),
             "mass" => Some(Ty::Quantity(Dim::MASS)),
-            "list" => None,
+            "pixels" => Some(Ty::Quantity(Dim::PIXELS)),
+            "pose" => Some(Ty::Pose(None)),
+            "list" | "map" => None,
             _ => {
-                let words = ["count", "number", "text", "bool", "length", "angle", "duration", "force", "speed", "mass", "list"];
                 let mut d = Diagnostic::error("E0206", format!("unknown type `{}`", ty.name.name), ty.name.span, "not a type");
-                if let Some(near) = did_you_mean(&ty.name.name, words) {
+                if let Some(near) = did_you_mean(&ty.name.name, WORDS) {
                     d = d.with_hint(format!("did you mean `{near}`?"));
                 } else {
-                    d = d.with_hint(format!("the types are {}", words.join(", ")));
+                    d = d.with_hint(format!("the types are {}", WORDS.join(", ")));
                 }
                 self.diagnostics.push(d);
                 return None;
             }
         };
+        if let Some(frame) = &ty.frame {
+            if simple != Some(Ty::Pose(None)) {
+                self.error("E0206", format!("only a pose has a frame, not a `{}`", ty.name.name), frame.span, "unexpected frame");
+                return None;
+            }
+            let Checker { lab, symbols, module, diagnostics, references, scopes, .. } = self;
+            let mut names = ProtocolNames { scopes, symbols, module: *module, references };
+            let frame = Eval { lab, names: &mut names, diagnostics, types: None }.frame(frame)?;
+            return Some(Ty::Pose(Some(frame)));
+        }
         if let Some(simple) = simple {
             if !ty.args.is_empty() {
                 self.error("E0206", format!("`{}` takes no type arguments", ty.name.name), ty.span, "unexpected `<...>`");
             }
             return Some(simple);
         }
+        let word = ty.name.name.as_str();
         match ty.args.as_slice() {
-            [item] => self.type_expr(item).map(|t| Ty::List(Box::new(t))),
+            [item] => self.type_expr(item).map(|t| if word == "list" { Ty::List(Box::new(t)) } else { Ty::Map(Box::new(t)) }),
             _ => {
-                self.error("E0206", "`list` takes one type argument, e.g. `list<length>`", ty.span, "expected `list<T>`");
+                self.error(
+                    "E0206",
+                    format!("`{word}` takes one type argument, e.g. `{word}<length>`"),
+                    ty.span,
+                    format!("expected `{word}<T>`"),
+                );
                 None
             }
         }

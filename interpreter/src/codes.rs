@@ -90,7 +90,7 @@ pub const CODES: &[CodeDoc] = &[
     doc(
         "E0109",
         "bad arguments",
-        "A built-in function (pose, offset, aruco, apriltag, iqr) got an argument it does not take, an unnamed one where names are needed, one twice, or lacks one it needs.",
+        "A built-in function (pose, offset, aruco, apriltag, iqr) got an argument it does not take, an unnamed one where names are needed, one twice, or lacks one it needs; or a script function got more or fewer arguments than its signature declares, or named ones (script functions take theirs in order).",
         "pose(x: 1 mm, q: 2 mm)",
         "Use its arguments: pose/offset take x, y, z, roll, pitch, yaw; aruco takes id, size, dict; iqr takes one factor.",
     ),
@@ -146,9 +146,9 @@ pub const CODES: &[CodeDoc] = &[
     doc(
         "E0206",
         "unknown type",
-        "A parameter or `let` is annotated with a type that does not exist.",
+        "A parameter, `let` or script signature is annotated with a type that does not exist, gives type arguments to a type that takes none, or gives a frame to something other than a pose.",
         "protocol p(n: integer) { }",
-        "Use count, number, text, bool, length, angle, duration, force, speed, mass, or list<T>.",
+        "Use count, number, text, bool, length, angle, duration, force, speed, mass, pixels, pose (optionally `pose in FRAME`), list<T> or map<T>.",
     ),
     doc(
         "E0207",
@@ -268,6 +268,34 @@ pub const CODES: &[CodeDoc] = &[
         "A target whose pose is known at check time lies outside the arm's work envelope (its model's reach, or inside its minimum reach). The message gives the distance.",
         "move r1 to pose(x: 1200 mm) in world   // a UR5e reaches 850 mm",
         "Move the target or mount the arm closer.",
+    ),
+    doc(
+        "E0801",
+        "script does not compile",
+        "The Rhai body of a `script fn`, or a Rhai file imported with `use \"f.rhai\" { ... }`, has a syntax error: Rhai's message, at its line and column. Variables must be declared before use, and `eval` and `import` do not exist in scripts.",
+        "script fn double(x: count) -> count {\n  x +* 2\n}",
+        "Fix the Rhai at the marked place. The body sees only its parameters; everything else comes in as an argument.",
+    ),
+    doc(
+        "E0802",
+        "unknown function in a script",
+        "A script calls a function that neither Rhai's standard library, labflow's script functions (mm, deg, quantity, pose, random, ...) nor the program's script functions define, or calls one with a number of arguments it does not take. Found at check time, not when the robot reaches that line.",
+        "script fn shout(label: text) -> text {\n  label.to_uper()\n}",
+        "Fix the name (the nearest is suggested) or the arguments.",
+    ),
+    doc(
+        "E0803",
+        "function not in its Rhai file",
+        "`use \"f.rhai\" { fn NAME(...) -> T }` declares a function the file does not define, or defines with another number of parameters. The signature is the language's only knowledge of the function's types.",
+        "use \"rules.rhai\" { fn bin_fro(label: text) -> text }",
+        "Match the signature to the function in the file (the hint lists what it defines).",
+    ),
+    doc(
+        "E0804",
+        "script call fails at check time",
+        "A call of a script function whose arguments are all known before the run was run by the checker, under the lab's script limits, and failed: it threw, exceeded a limit (operations, call depth, string, array or map size, time) or returned a value of another type than its signature says. The same call would fail the run at this line.",
+        "log spin(1)   // spin loops forever",
+        "Fix the script, or raise the limit in the lab's `scripts` block if the work is legitimate.",
     ),
     doc(
         "W0002",

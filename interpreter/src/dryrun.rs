@@ -52,6 +52,7 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
     let sim = SimLab::new(&plan.lab, options.sim.clone());
     let run = runtime.block_on(async {
         let mut exec = options.exec.clone();
+        exec.seed = options.sim.seed;
         if options.interruptible {
             let cancel = exec.cancel.get_or_insert_with(Default::default).clone();
             tokio::spawn(async move {

@@ -5,6 +5,7 @@
 //! everywhere so that one mistake is reported once.
 
 use crate::model::{FiducialMarker, Frame, Lab};
+use crate::script::compile::{Scripts, Signature};
 use crate::types::{Kind, ModelKind, PoseValue, Ty, Typed, Value};
 use crate::units::{find_unit, parse_number, Dim, LiteralError, Num, Quantity, Ratio, UNITS};
 use labflow_grammar::ast::{Arg, BinaryOp, Expr, ExprKind, Path, UnaryOp};
@@ -21,6 +22,12 @@ pub trait Names {
     fn station(&self) -> Option<String> {
         None
     }
+    /// The script functions callable here.
+    fn scripts(&self) -> Option<std::sync::Arc<Scripts>> {
+        None
+    }
+    /// Records a use of a declaration that is not a name lookup (a call of a script function).
+    fn reference(&mut self, _use_span: Span, _def_span: Span) {}
 }
 
 /// Member names of each kind, for "did you mean" and completion.
@@ -32,7 +39,7 @@ pub fn members_of(ty: &Ty) -> &'static [&'static str] {
         Ty::Entity(Kind::Zone) => &["empty", "observe"],
         Ty::Entity(Kind::Scanner) => &["pose", "button"],
         Ty::Detection(_) => &["label", "pose"],
-        Ty::List(_) => &["count", "empty"],
+        Ty::List(_) | Ty::Map(_) => &["count", "empty"],
         _ => &[],
     }
 }
@@ -335,6 +342,8 @@ impl Eval<'_> {
                 Some(Value::List(items)) => Typed::constant(Ty::Bool, Value::Bool(items.is_empty())),
                 _ => Typed::dynamic(Ty::Bool),
             }),
+            (Ty::Map(_), "count") => Some(Typed::dynamic(Ty::Count)),
+            (Ty::Map(_), "empty") => Some(Typed::dynamic(Ty::Bool)),
             _ => None,
         };
         if let Some(typed) = result {
@@ -413,6 +422,12 @@ impl Eval<'_> {
                     },
                     _ => Typed::dynamic((**item).clone()),
                 }
+            }
+            Ty::Map(item) => {
+                if !index.ty.fits(&Ty::Text) {
+                    return self.error("E0201", format!("a map is indexed by a text key, not a {}", index.ty), index_span, "expected text");
+                }
+                Typed::dynamic((**item).clone())
             }
             other => self.error("E0201", format!("a {other} cannot be indexed"), span, "not indexable"),
         }
@@ -842,14 +857,104 @@ impl Eval<'_> {
                 }
             }
             other => {
+                let scripts = self.names.scripts();
+                if let Some(scripts) = &scripts {
+                    if let Some(signature) = scripts.signatures.get(other) {
+                        self.names.reference(callee.span, signature.span);
+                        return self.script_call(other, signature, scripts, args, span);
+                    }
+                }
                 let mut d = Diagnostic::error("E0101", format!("unknown function `{other}`"), callee.span, "not a function");
-                if let Some(near) = did_you_mean(other, ["pose", "offset", "aruco", "apriltag", "iqr"]) {
+                let mut functions: Vec<String> = crate::symbols::BUILTIN_FUNCTIONS.iter().map(|f| f.to_string()).collect();
+                if let Some(scripts) = &scripts {
+                    let mut names: Vec<String> = scripts.signatures.keys().cloned().collect();
+                    names.sort();
+                    functions.extend(names);
+                }
+                if let Some(near) = did_you_mean(other, functions.iter().map(String::as_str)) {
                     d = d.with_hint(format!("did you mean `{near}`?"));
                 } else {
-                    d = d.with_hint("the functions are pose, offset, aruco, apriltag and iqr");
+                    let (init, last) = functions.split_at(functions.len() - 1);
+                    d = d.with_hint(format!("the functions are {} and {}", init.join(", "), last.join("")));
                 }
                 self.push(d)
             }
+        }
+    }
+
+    /// A call of a script function: typed from its signature, and run now if its arguments are
+    /// known and it does not use `random()`.
+    fn script_call(&mut self, name: &str, signature: &Signature, scripts: &Scripts, args: &[Arg], span: Span) -> Typed {
+        let ret = signature.ret.clone();
+        let mut values = Vec::new();
+        let mut known = true;
+        let mut ok = true;
+        for (i, arg) in args.iter().enumerate() {
+            let typed = self.expr(&arg.value);
+            if let Some(arg_name) = &arg.name {
+                self.diagnostics.push(
+                    Diagnostic::error("E0109", "script functions take their arguments in order, without names", arg_name.span, "named")
+                        .with_hint(format!("write `{}`", signature.display(name).trim_start_matches("script fn "))),
+                );
+                ok = false;
+                continue;
+            }
+            let Some((param, expected)) = signature.params.get(i) else { continue };
+            if !typed.ty.fits(expected) {
+                let what = format!("argument `{param}` of `{name}`");
+                let d = match (&typed.ty, expected) {
+                    (Ty::Count | Ty::Number, Ty::Quantity(d)) => {
+                        Diagnostic::error("E0208", format!("{what} is a {} and needs a unit", d.name()), arg.value.span, "no unit")
+                            .with_hint(format!("write e.g. `{}`", example_unit(*d)))
+                    }
+                    (Ty::Quantity(found), Ty::Quantity(want)) => Diagnostic::error(
+                        "E0202",
+                        format!("{what} must be a {}, not a {}", want.name(), found.name()),
+                        arg.value.span,
+                        format!("a {}", found.name()),
+                    ),
+                    (found, want) => {
+                        Diagnostic::error("E0201", format!("{what} must be a {want}, not a {found}"), arg.value.span, format!("a {found}"))
+                    }
+                };
+                self.diagnostics.push(d);
+                ok = false;
+                continue;
+            }
+            match typed.value.as_ref().and_then(crate::plan::PlanValue::from_value) {
+                Some(value) => values.push(crate::exec::value::from_plan(&value)),
+                None => known = false,
+            }
+        }
+        if args.len() != signature.params.len() {
+            let n = signature.params.len();
+            self.diagnostics.push(
+                Diagnostic::error(
+                    "E0109",
+                    format!("`{name}` takes {n} argument{}, not {}", if n == 1 { "" } else { "s" }, args.len()),
+                    span,
+                    "wrong number of arguments",
+                )
+                .with_hint(signature.display(name)),
+            );
+            return Typed::dynamic(ret);
+        }
+        if !ok || !known {
+            return Typed::dynamic(ret);
+        }
+        match scripts.run_constant(name, &values) {
+            Some(Ok(result)) => match crate::script::constant(&result) {
+                Some(value) => Typed::constant(ret, value),
+                None => Typed::dynamic(ret),
+            },
+            Some(Err(message)) => {
+                self.diagnostics.push(
+                    Diagnostic::error("E0804", format!("this call fails when the checker runs it: {message}"), span, "fails")
+                        .with_hint("its arguments are known before the run, so the checker ran it with the run's limits"),
+                );
+                Typed::unknown()
+            }
+            None => Typed::dynamic(ret),
         }
     }
 

@@ -189,6 +189,7 @@ impl LabBuilder<'_> {
         let module = self.symbols.lab_module();
         let entities = self.symbols.entities.clone();
         let mut camera_claims: HashMap<String, (String, Span)> = HashMap::new();
+        let mut scripts_decl: Option<String> = None;
         for entity in &entities {
             let spec = schema::lab_kind(entity.kind);
             let station = (entity.kind == Kind::Station).then(|| entity.name.clone());
@@ -373,6 +374,46 @@ impl LabBuilder<'_> {
                 Kind::Button => lab
                     .buttons
                     .push(model::Button { name: entity.name.clone(), input: contents.count("input").and_then(|n| u32::try_from(n).ok()) }),
+                Kind::Scripts => {
+                    if let Some(first) = &scripts_decl {
+                        self.error(
+                            "E0112",
+                            format!("the lab has two script sandboxes, `{first}` and `{}`", entity.name),
+                            entity.decl.name.span,
+                            "second sandbox",
+                        );
+                        continue;
+                    }
+                    scripts_decl = Some(entity.name.clone());
+                    let defaults = model::ScriptLimits::default();
+                    let mut limits = defaults;
+                    let positive = |this: &mut Self, name: &str, default: u64| -> u64 {
+                        match contents.count(name) {
+                            Some(0) => {
+                                let span = contents.span(name).unwrap_or(entity.decl.name.span);
+                                this.error("E0205", format!("`{name}` must be at least 1"), span, "zero");
+                                default
+                            }
+                            Some(n) => n,
+                            None => default,
+                        }
+                    };
+                    limits.operations = positive(self, "operations", defaults.operations);
+                    limits.call_depth = usize::try_from(positive(self, "call_depth", defaults.call_depth as u64)).unwrap_or(usize::MAX);
+                    limits.string_size = usize::try_from(positive(self, "string_size", defaults.string_size as u64)).unwrap_or(usize::MAX);
+                    limits.array_size = usize::try_from(positive(self, "array_size", defaults.array_size as u64)).unwrap_or(usize::MAX);
+                    limits.map_size = usize::try_from(positive(self, "map_size", defaults.map_size as u64)).unwrap_or(usize::MAX);
+                    limits.memory_mb = positive(self, "memory_mb", defaults.memory_mb);
+                    if let Some(time) = contents.quantity("time") {
+                        if time <= 0.0 {
+                            let span = contents.span("time").unwrap_or(entity.decl.name.span);
+                            self.error("E0205", "the script time limit must be longer than zero", span, "not positive");
+                        } else {
+                            limits.time_ms = ((time * 1000.0).round() as u64).max(1);
+                        }
+                    }
+                    lab.script_limits = limits;
+                }
             }
         }
         self.link_cameras(&mut lab, &camera_claims);

@@ -17,6 +17,7 @@ pub mod lab;
 pub mod loader;
 pub mod plan;
 pub mod schema;
+pub mod script;
 pub mod source;
 pub mod stdlib;
 pub mod symbols;
@@ -127,6 +128,7 @@ impl Checked {
             params: plan_params,
             lab: self.lab.clone(),
             steps,
+            scripts: self.symbols.compiled_scripts.as_ref().map(|s| s.set.clone()).unwrap_or_default(),
         })
     }
 }
@@ -167,8 +169,10 @@ pub fn check_loaded(loaded: Loaded) -> Checked {
     let mut diagnostics = loaded.diagnostics.clone();
     let mut references = Vec::new();
     let mut types = Vec::new();
-    let symbols = symbols::collect(&loaded, &mut diagnostics, &mut references);
+    let mut symbols = symbols::collect(&loaded, &mut diagnostics, &mut references);
     let lab = lab::LabBuilder { symbols: &symbols, diagnostics: &mut diagnostics, references: &mut references, types: &mut types }.build();
+    let scripts = script::compile::compile(&loaded, &symbols, &lab, &mut diagnostics);
+    symbols.compiled_scripts = Some(std::sync::Arc::new(scripts));
     let mut fuel = check::FUEL;
     for item in &symbols.protocols {
         let mut checker = check::Checker::new(&lab, &symbols, item.module, fuel);

@@ -56,6 +56,17 @@ pub struct LoadedModule {
     /// `None` when the file did not parse.
     pub ast: Option<ast::Module>,
     pub imports: Vec<Import>,
+    /// `use "f.rhai" { ... }` of this module: the span of the `use` and the index of the file in
+    /// [`Loaded::scripts`].
+    pub script_uses: Vec<(Span, usize)>,
+}
+
+/// A Rhai file imported for its functions. Its text is in the source map; the interpreter
+/// compiles it while checking.
+#[derive(Clone, Debug)]
+pub struct LoadedScript {
+    pub file: FileId,
+    pub name: String,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -63,6 +74,7 @@ pub struct Loaded {
     pub sources: SourceMap,
     /// The root is module 0.
     pub modules: Vec<LoadedModule>,
+    pub scripts: Vec<LoadedScript>,
     pub diagnostics: Vec<Diagnostic>,
 }
 
@@ -70,6 +82,7 @@ pub struct Loaded {
 enum ModuleKey {
     Std(String),
     File(PathBuf),
+    Script(PathBuf),
 }
 
 /// Loads `root_name` with the text `root_text`, then every module it imports.
@@ -129,7 +142,7 @@ impl Loader<'_> {
             }
         };
         let index = self.loaded.modules.len();
-        self.loaded.modules.push(LoadedModule { file, name, is_std, ast, imports: Vec::new() });
+        self.loaded.modules.push(LoadedModule { file, name, is_std, ast, imports: Vec::new(), script_uses: Vec::new() });
         self.keys.insert(key, index);
         index
     }
@@ -137,7 +150,7 @@ impl Loader<'_> {
     fn add_parsed(&mut self, key: ModuleKey, name: String, text: String, origin: Option<PathBuf>, tree: ast::Module) -> usize {
         let file = self.loaded.sources.add(SourceFile::new(name.clone(), text, origin));
         let index = self.loaded.modules.len();
-        self.loaded.modules.push(LoadedModule { file, name, is_std: false, ast: Some(tree), imports: Vec::new() });
+        self.loaded.modules.push(LoadedModule { file, name, is_std: false, ast: Some(tree), imports: Vec::new(), script_uses: Vec::new() });
         self.keys.insert(key, index);
         index
     }
@@ -157,7 +170,86 @@ impl Loader<'_> {
     fn resolve(&mut self, from: usize, use_decl: &ast::Use) -> Option<(Import, Option<usize>)> {
         match &use_decl.target {
             UseTarget::Path { segments, tail } => self.resolve_std(segments, tail, use_decl.span),
-            UseTarget::File { path, span } => self.resolve_file(from, path, *span, use_decl.span),
+            UseTarget::File { path, span } if is_rhai(path) => {
+                if use_decl.functions.is_empty() {
+                    self.loaded.diagnostics.push(
+                        Diagnostic::error(
+                            "E0108",
+                            "a Rhai file is imported with the signatures of its functions",
+                            use_decl.span,
+                            "no signatures",
+                        )
+                        .with_hint(format!(
+                            "write e.g. `use {} {{ fn bin_for(label: text) -> text }}`",
+                            labflow_grammar::format::quote(path)
+                        )),
+                    );
+                }
+                if let Some(script) = self.load_script(from, path, *span) {
+                    self.loaded.modules[from].script_uses.push((use_decl.span, script));
+                }
+                None
+            }
+            UseTarget::File { path, span } => {
+                if let Some(first) = use_decl.functions.first() {
+                    self.loaded.diagnostics.push(
+                        Diagnostic::error(
+                            "E0108",
+                            "only a Rhai file (`.rhai`) provides script functions",
+                            first.span,
+                            "not in a Rhai file",
+                        )
+                        .with_hint("declare the function with `script fn ... { }` in the Lab file, or move it to a `.rhai` file"),
+                    );
+                }
+                self.resolve_file(from, path, *span, use_decl.span)
+            }
+        }
+    }
+
+    /// Reads a Rhai file once, however many `use`s name it.
+    fn load_script(&mut self, from: usize, path: &str, path_span: Span) -> Option<usize> {
+        let full = self.path_from(from, path);
+        let key = ModuleKey::Script(full.clone());
+        if let Some(&index) = self.keys.get(&key) {
+            return Some(index);
+        }
+        let text = self.read(&full, path, path_span)?;
+        let name = full.to_string_lossy().to_string();
+        let file = self.loaded.sources.add(SourceFile::new(name.clone(), text, Some(full)));
+        let index = self.loaded.scripts.len();
+        self.loaded.scripts.push(LoadedScript { file, name });
+        self.keys.insert(key, index);
+        Some(index)
+    }
+
+    fn path_from(&self, from: usize, path: &str) -> PathBuf {
+        let importer = &self.loaded.modules[from];
+        let origin = self.loaded.sources.get(importer.file).and_then(|f| f.origin.clone());
+        let base = origin.as_deref().and_then(Path::parent).map(Path::to_path_buf).unwrap_or_default();
+        normalize(&base.join(path))
+    }
+
+    /// Reads an imported file, reporting why it cannot be read at the path that names it.
+    fn read(&mut self, full: &Path, path: &str, path_span: Span) -> Option<String> {
+        match self.fs.read(full) {
+            Ok(text) if text.len() > MAX_FILE_BYTES => {
+                self.loaded.diagnostics.push(Diagnostic::error(
+                    "E0108",
+                    format!("cannot import `{path}`: the file is larger than {MAX_FILE_BYTES} bytes"),
+                    path_span,
+                    "too large",
+                ));
+                None
+            }
+            Ok(text) => Some(text),
+            Err(error) => {
+                self.loaded.diagnostics.push(
+                    Diagnostic::error("E0108", format!("cannot import `{path}`: {error}"), path_span, "cannot read this file")
+                        .with_hint(format!("the path is relative to the importing file; it resolved to `{}`", full.display())),
+                );
+                None
+            }
         }
     }
 
@@ -220,38 +312,20 @@ impl Loader<'_> {
     }
 
     fn resolve_file(&mut self, from: usize, path: &str, path_span: Span, use_span: Span) -> Option<(Import, Option<usize>)> {
-        let importer = &self.loaded.modules[from];
-        let origin = self.loaded.sources.get(importer.file).and_then(|f| f.origin.clone());
-        let base = origin.as_deref().and_then(Path::parent).map(Path::to_path_buf).unwrap_or_default();
-        let full = normalize(&base.join(path));
+        let full = self.path_from(from, path);
         let key = ModuleKey::File(full.clone());
         if let Some(&index) = self.keys.get(&key) {
             return Some((Import { module: index, items: Imported::All, span: use_span }, None));
         }
-        match self.fs.read(&full) {
-            Ok(text) if text.len() > MAX_FILE_BYTES => {
-                self.loaded.diagnostics.push(Diagnostic::error(
-                    "E0108",
-                    format!("cannot import `{path}`: the file is larger than {MAX_FILE_BYTES} bytes"),
-                    path_span,
-                    "too large",
-                ));
-                None
-            }
-            Ok(text) => {
-                let name = full.to_string_lossy().to_string();
-                let index = self.add_module(key, name, text, Some(full), false);
-                Some((Import { module: index, items: Imported::All, span: use_span }, Some(index)))
-            }
-            Err(error) => {
-                self.loaded.diagnostics.push(
-                    Diagnostic::error("E0108", format!("cannot import `{path}`: {error}"), path_span, "cannot read this file")
-                        .with_hint(format!("the path is relative to the importing file; it resolved to `{}`", full.display())),
-                );
-                None
-            }
-        }
+        let text = self.read(&full, path, path_span)?;
+        let name = full.to_string_lossy().to_string();
+        let index = self.add_module(key, name, text, Some(full), false);
+        Some((Import { module: index, items: Imported::All, span: use_span }, Some(index)))
     }
+}
+
+fn is_rhai(path: &str) -> bool {
+    Path::new(path).extension().is_some_and(|e| e.eq_ignore_ascii_case("rhai"))
 }
 
 /// Removes `.` and `..` components without touching the disk, so that one file imported along

@@ -30,6 +30,9 @@ pub struct Plan {
     pub params: Vec<Param>,
     pub lab: model::Lab,
     pub steps: Vec<Step>,
+    /// The script functions the steps may call, with their sources.
+    #[serde(default, skip_serializing_if = "crate::script::ScriptSet::is_empty")]
+    pub scripts: crate::script::ScriptSet,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -450,6 +453,10 @@ impl Names for LowerNames<'_> {
 
     fn candidates(&self) -> Vec<String> {
         Vec::new()
+    }
+
+    fn scripts(&self) -> Option<std::sync::Arc<crate::script::compile::Scripts>> {
+        self.symbols.compiled_scripts.clone()
     }
 }
 

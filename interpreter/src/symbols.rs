@@ -31,6 +31,18 @@ pub struct ProtocolItem {
     pub protocol: ast::Protocol,
 }
 
+/// A script function: `script fn` with its body, or a signature of a function in a Rhai file.
+#[derive(Clone, Debug)]
+pub struct ScriptItem {
+    pub module: usize,
+    pub def: ast::ScriptFn,
+    /// For a signature from `use "f.rhai" { ... }`: the file, an index into [`Loaded::scripts`].
+    pub file: Option<usize>,
+}
+
+/// The built-in functions, whose names script functions cannot take.
+pub const BUILTIN_FUNCTIONS: [&str; 5] = ["pose", "offset", "aruco", "apriltag", "iqr"];
+
 /// A use of a name and the declaration it refers to, for go-to-definition and references.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Reference {
@@ -48,11 +60,21 @@ pub struct Symbols {
     pub entities: Vec<Entity>,
     pub entity_index: HashMap<String, usize>,
     pub protocols: Vec<ProtocolItem>,
+    /// Script functions, one namespace for the whole program.
+    pub scripts: Vec<ScriptItem>,
+    pub script_index: HashMap<String, usize>,
+    /// The script functions checked and compiled; filled once the lab is built (their limits
+    /// and the frames their signatures name come from it).
+    pub compiled_scripts: Option<std::sync::Arc<crate::script::compile::Scripts>>,
 }
 
 impl Symbols {
     pub fn entity(&self, name: &str) -> Option<&Entity> {
         self.entity_index.get(name).map(|&i| &self.entities[i])
+    }
+
+    pub fn script(&self, name: &str) -> Option<&ScriptItem> {
+        self.script_index.get(name).map(|&i| &self.scripts[i])
     }
 
     pub fn model(&self, module: usize, name: &str) -> Option<&ModelItem> {
@@ -73,7 +95,13 @@ pub fn collect(loaded: &Loaded, diagnostics: &mut Vec<Diagnostic>, references: &
         let Some(ast) = &module.ast else { continue };
         for item in &ast.items {
             match item {
-                Item::Use(_) => {}
+                Item::Use(u) => {
+                    let file = module.script_uses.iter().find(|(span, _)| *span == u.span).map(|(_, i)| *i);
+                    for def in &u.functions {
+                        collect_script(&mut symbols, index, def, file, diagnostics);
+                    }
+                }
+                Item::Script(def) => collect_script(&mut symbols, index, def, None, diagnostics),
                 Item::Decl(decl) => collect_top_decl(&mut symbols, &mut own[index], index, decl, diagnostics),
                 Item::Lab(lab) => {
                     if let Some((_, first, _)) = &symbols.lab {
@@ -161,6 +189,32 @@ pub fn collect(loaded: &Loaded, diagnostics: &mut Vec<Diagnostic>, references: &
         symbols.scopes[index] = scope;
     }
     symbols
+}
+
+fn collect_script(symbols: &mut Symbols, module: usize, def: &ast::ScriptFn, file: Option<usize>, diagnostics: &mut Vec<Diagnostic>) {
+    let name = &def.name;
+    if BUILTIN_FUNCTIONS.contains(&name.name.as_str()) {
+        diagnostics.push(Diagnostic::error("E0102", format!("`{}` is a built-in function", name.name), name.span, "built-in name"));
+        return;
+    }
+    if let Some(&first) = symbols.script_index.get(&name.name) {
+        diagnostics.push(
+            Diagnostic::error("E0102", format!("script function `{}` is declared twice", name.name), name.span, "declared again")
+                .with_label(symbols.scripts[first].def.name.span, "first declared here"),
+        );
+        return;
+    }
+    let mut seen: HashMap<&str, Span> = HashMap::new();
+    for param in &def.params {
+        if let Some(first) = seen.insert(&param.name.name, param.name.span) {
+            diagnostics.push(
+                Diagnostic::error("E0102", format!("parameter `{}` is declared twice", param.name.name), param.name.span, "declared again")
+                    .with_label(first, "first declared here"),
+            );
+        }
+    }
+    symbols.script_index.insert(name.name.clone(), symbols.scripts.len());
+    symbols.scripts.push(ScriptItem { module, def: def.clone(), file });
 }
 
 fn bring(scope: &mut HashMap<String, usize>, models: &[ModelItem], name: &str, item: usize, span: Span, diagnostics: &mut Vec<Diagnostic>) {

@@ -18,10 +18,12 @@ pub enum Kind {
     Markers,
     Scanner,
     Button,
+    /// The sandbox limits of script functions.
+    Scripts,
 }
 
 impl Kind {
-    pub const ALL: [Kind; 10] = [
+    pub const ALL: [Kind; 11] = [
         Kind::Base,
         Kind::Arm,
         Kind::Camera,
@@ -32,6 +34,7 @@ impl Kind {
         Kind::Markers,
         Kind::Scanner,
         Kind::Button,
+        Kind::Scripts,
     ];
 
     pub fn keyword(self) -> &'static str {
@@ -46,6 +49,7 @@ impl Kind {
             Kind::Markers => "markers",
             Kind::Scanner => "scanner",
             Kind::Button => "button",
+            Kind::Scripts => "scripts",
         }
     }
 
@@ -98,6 +102,8 @@ pub enum Ty {
     Offset,
     Tuple(Vec<Ty>),
     List(Box<Ty>),
+    /// Values by text key; only script functions make them.
+    Map(Box<Ty>),
     Entity(Kind),
     Model(ModelKind),
     /// A physical object a gripper can hold.
@@ -129,7 +135,7 @@ impl Ty {
         match (self, expected) {
             (Ty::Unknown, _) | (_, Ty::Unknown) => true,
             (Ty::Count, Ty::Number) => true,
-            (Ty::List(a), Ty::List(b)) => a.fits(b),
+            (Ty::List(a), Ty::List(b)) | (Ty::Map(a), Ty::Map(b)) => a.fits(b),
             (Ty::Pose(_), Ty::Pose(None)) => true,
             (Ty::Detection(_), Ty::Detection(_)) => true,
             (a, b) => a == b,
@@ -156,6 +162,7 @@ impl fmt::Display for Ty {
                 write!(f, "({})", parts.join(", "))
             }
             Ty::List(item) => write!(f, "list<{item}>"),
+            Ty::Map(item) => write!(f, "map<{item}>"),
             Ty::Entity(kind) => write!(f, "{}", kind.keyword()),
             Ty::Model(kind) => write!(f, "{}", kind.keyword()),
             Ty::Item => write!(f, "item"),

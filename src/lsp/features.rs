@@ -159,6 +159,7 @@ fn declaration_at(checked: &Checked, offset: usize) -> Option<Span> {
         .map(|e| e.decl.name.span)
         .chain(checked.symbols.models.iter().map(|m| m.decl.name.span))
         .chain(checked.symbols.protocols.iter().map(|p| p.protocol.name.span))
+        .chain(checked.symbols.scripts.iter().map(|s| s.def.name.span))
         .find(contains)
 }
 
@@ -201,6 +202,19 @@ fn declaration_info(checked: &Checked, def: Span) -> Option<String> {
         }
         return Some(text);
     }
+    if let Some(script) = symbols.scripts.iter().find(|s| s.def.name.span == def) {
+        let params: Vec<String> = script.def.params.iter().map(|p| format!("{}: {}", p.name.name, type_text(&p.ty))).collect();
+        let mut text = format!("```lab\nscript fn {}({}) -> {}\n```", script.def.name.name, params.join(", "), type_text(&script.def.ret));
+        if let Some(doc) = &script.def.doc {
+            text.push_str(&format!("\n\n{doc}"));
+        }
+        let body = match script.file.and_then(|i| checked.loaded.scripts.get(i)) {
+            Some(file) => format!("defined in Rhai in `{}`", file.name),
+            None => "written in Rhai".to_string(),
+        };
+        text.push_str(&format!("\n\n*A script function, {body}; it runs sandboxed with the lab's script limits.*"));
+        return Some(text);
+    }
     if def.start == 0 && def.end == 0 {
         let file = checked.sources.get(def.file)?;
         return Some(format!("module `{}`", file.name));
@@ -209,11 +223,15 @@ fn declaration_info(checked: &Checked, def: Span) -> Option<String> {
 }
 
 fn type_text(ty: &ast::TypeExpr) -> String {
-    if ty.args.is_empty() {
+    let mut text = if ty.args.is_empty() {
         ty.name.name.clone()
     } else {
         format!("{}<{}>", ty.name.name, ty.args.iter().map(type_text).collect::<Vec<_>>().join(", "))
+    };
+    if let Some(frame) = &ty.frame {
+        text.push_str(&format!(" in {}", frame.display()));
     }
+    text
 }
 
 // --- definitions and references -----------------------------------------------------------------
@@ -515,6 +533,24 @@ pub fn symbols(server: &Server, params: DocumentSymbolParams) -> Option<Document
                     })
                     .collect();
                 out.push(symbol(&p.name.name, Some("protocol".to_string()), SymbolKind::FUNCTION, r(p.span), r(p.name.span), children));
+            }
+            Item::Script(f) => {
+                let children = f
+                    .params
+                    .iter()
+                    .map(|param| {
+                        symbol(
+                            &param.name.name,
+                            Some(type_text(&param.ty)),
+                            SymbolKind::VARIABLE,
+                            r(param.span),
+                            r(param.name.span),
+                            Vec::new(),
+                        )
+                    })
+                    .collect();
+                let detail = format!("script fn -> {}", type_text(&f.ret));
+                out.push(symbol(&f.name.name, Some(detail), SymbolKind::FUNCTION, r(f.span), r(f.name.span), children));
             }
             Item::Use(_) => {}
         }

@@ -40,6 +40,8 @@ pub struct SimConfig {
     pub docking_s: f64,
     /// Labelled parts on each zone at the start.
     pub qr_items: usize,
+    /// The share of those whose label no bin names (they belong in a bin named "reject").
+    pub qr_unknown: f64,
     /// Where the person puts the scanner: this many targets, visited in turn.
     pub scanner_targets: usize,
     pub faults: Vec<Fault>,
@@ -67,6 +69,7 @@ impl Default for SimConfig {
             navigation_s: 30.0,
             docking_s: 15.0,
             qr_items: 22,
+            qr_unknown: 0.1,
             scanner_targets: 24,
             faults: Vec::new(),
         }

@@ -2,7 +2,7 @@
 //! takes the time its real counterpart would (in tokio time, which a dry-run pauses).
 
 use super::config::FaultKind;
-use super::world::{Held, Pick, Sorted, World};
+use super::world::{Held, Pick, Sorted, World, REJECT_BIN};
 use crate::error::DriverError;
 use crate::model::{Frame, Gripper as GripperModel};
 use crate::traits::{Arm, Gripper, Instrument, MarkerDetection, MobileBase, Pose, QrDetection, TouchProbe, Trigger, Vision};
@@ -216,7 +216,9 @@ impl Gripper for SimGripper {
                     .min_by(|a, b| a.1.total_cmp(&b.1));
                 if let Some((bin, distance)) = nearest {
                     if distance < 50.0 {
-                        let correct = bin == label;
+                        // A label no bin names belongs in the bin named "reject".
+                        let known = world.lab.bins.iter().any(|b| b.entries.iter().any(|(l, _)| *l == label));
+                        let correct = if known { bin == label } else { bin == REJECT_BIN };
                         world.report.sorted.push(Sorted { label, bin, correct });
                     }
                 }

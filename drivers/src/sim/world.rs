@@ -33,6 +33,9 @@ pub struct Pick {
     pub held: bool,
 }
 
+/// The bin for parts whose label no other bin names.
+pub const REJECT_BIN: &str = "reject";
+
 /// A part dropped into a bin.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Sorted {
@@ -290,7 +293,8 @@ impl World {
     }
 
     fn lay_out_parts(&mut self) {
-        let labels: Vec<String> = self.lab.bins.iter().flat_map(|b| b.entries.iter().map(|(l, _)| l.clone())).collect();
+        let labels: Vec<String> =
+            self.lab.bins.iter().flat_map(|b| b.entries.iter().map(|(l, _)| l.clone())).filter(|l| l != REJECT_BIN).collect();
         if labels.is_empty() {
             return;
         }
@@ -307,7 +311,10 @@ impl World {
                 if parts.iter().any(|p| (p.x - x).hypot(p.y - y) < 35.0) {
                     continue;
                 }
-                let label = labels[self.rng.random_range(0..labels.len())].clone();
+                let mut label = labels[self.rng.random_range(0..labels.len())].clone();
+                if self.config.qr_unknown > 0.0 && self.rng.random::<f64>() < self.config.qr_unknown {
+                    label = format!("unknown-{}", parts.len() + 1);
+                }
                 let angle = self.uniform(std::f64::consts::PI);
                 parts.push(Part { label, x, y, angle });
             }

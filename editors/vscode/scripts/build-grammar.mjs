@@ -7,8 +7,9 @@
 // `npm test` fails when the committed JSON is not what this script produces.
 //
 // What it follows, and where: grammar/src/lab.pest (tokens, the unit rule, where a unit may
-// stand), grammar/src/lib.rs (KEYWORDS), grammar/src/parser.rs (`///` doc comments) and the
-// README's "The language" (declaration kinds, units, frames).
+// stand, `script_decl` and `script_sigs`, where a script body ends), grammar/src/lib.rs
+// (KEYWORDS), grammar/src/parser.rs (`///` doc comments) and the README's "The language"
+// (declaration kinds, units, frames, script functions).
 //
 // Usage: node scripts/build-grammar.mjs [--check]
 
@@ -29,13 +30,10 @@ export const STEP_KEYWORDS = [
   "goto", "localize", "using", "with", "pick", "from", "place", "at", "grip", "release", "move", "to",
   "scan", "measure", "over", "frames", "reject", "log", "assert",
 ];
-export const DECLARATION_KEYWORDS = ["use", "lab", "protocol", "action", "takes", "as", "of", "let"];
-export const RESERVED_KEYWORDS = ["script", "fn"];
+export const DECLARATION_KEYWORDS = ["use", "lab", "protocol", "script", "fn", "action", "takes", "as", "of", "let"];
 export const OPERATOR_KEYWORDS = ["and", "or", "not"];
 export const BOOLEANS = ["true", "false"];
-export const KEYWORDS = [
-  ...CONTROL_KEYWORDS, ...STEP_KEYWORDS, ...DECLARATION_KEYWORDS, ...RESERVED_KEYWORDS, ...OPERATOR_KEYWORDS, ...BOOLEANS,
-];
+export const KEYWORDS = [...CONTROL_KEYWORDS, ...STEP_KEYWORDS, ...DECLARATION_KEYWORDS, ...OPERATOR_KEYWORDS, ...BOOLEANS];
 // `speed` (in `move ARM to POSE speed SPEED`) is a keyword of its statement only: the parser
 // lets it be a name elsewhere, so it is highlighted as a keyword only where it is not a field
 // key, a member or a `let` name.
@@ -43,7 +41,9 @@ export const CONTEXTUAL_KEYWORDS = ["speed"];
 
 // Declaration kinds: inside a `lab` block, and model kinds at the top of a file. They are not
 // keywords (the checker knows them, so that a misspelt kind gets a "did you mean").
-export const CELL_KINDS = ["base", "arm", "camera", "station", "storage", "zone", "bins", "markers", "scanner", "button"];
+export const CELL_KINDS = [
+  "base", "arm", "camera", "station", "storage", "zone", "bins", "markers", "scanner", "button", "scripts",
+];
 export const MODEL_KINDS = ["labware", "arm_model", "base_model", "instrument"];
 export const KINDS = [...CELL_KINDS, ...MODEL_KINDS];
 
@@ -61,6 +61,19 @@ export const UNIT_FAMILIES = {
   mass: ["g", "kg"],
   pixels: ["px"],
 };
+
+// The words that start a top-level item: where a protocol or a script function whose body is
+// missing ends.
+const TOP_LEVEL = [...KINDS, "use", "lab", "protocol", "script"];
+
+// Rhai, the language of script bodies (https://rhai.rs): its keywords by group. `import` and
+// `export` are refused by labflow's sandbox but are still Rhai's words.
+export const RHAI_CONTROL_KEYWORDS = [
+  "if", "else", "switch", "while", "loop", "for", "in", "do", "until", "break", "continue", "return", "throw", "try", "catch",
+];
+export const RHAI_STORAGE_KEYWORDS = ["let", "const"];
+export const RHAI_MODIFIERS = ["private", "global"];
+export const RHAI_MODULE_KEYWORDS = ["import", "export", "as"];
 
 // Frames with a fixed meaning: `world`, and inside a station its `inst` and `marker`.
 const LANGUAGE_FRAMES = ["world", "inst", "marker"];
@@ -106,6 +119,22 @@ const unitCaptures = (first) => {
 };
 
 const NUMBER = "\\b\\d+(?:\\.\\d+)?";
+// A script body (and any brace, string or comment in it) is cut short where a top-level Lab item
+// starts at the beginning of a line, so that an unbalanced body cannot swallow the rest of the
+// file. The shapes are specific enough not to be Rhai: `protocol NAME(`, `script fn`, `lab NAME {`,
+// `use "` or `use a::`, `KIND NAME {` or `KIND NAME:`.
+const RHAI_STOP =
+  "(?=^(?:" +
+  [
+    `protocol${H}+${RAW_ID}${H}*\\(`,
+    `script${H}+fn${NOT_WORD}`,
+    `lab${H}+${RAW_ID}${H}*\\{`,
+    `use${H}+(?:"|${RAW_ID}${H}*::)`,
+    `(?:${alt(byLength(KINDS))})${H}+${RAW_ID}${H}*[:{]`,
+  ].join("|") +
+  "))";
+// Where a Rhai rule that may span lines ends: at its closing text, or at RHAI_STOP.
+const rhaiEnd = (close) => `(${close})|${RHAI_STOP}`;
 const STRING_TEXT = '"(?:[^"\\\\]|\\\\.)*"';
 
 // ---------------------------------------------------------------------------------------------
@@ -189,7 +218,6 @@ const repository = {
         match: `(?<![.\\w])speed${NOT_WORD}(?!${H}*(?::(?!:)|=(?!=)))`,
       },
       ...DECLARATION_KEYWORDS.map((w) => ({ name: `keyword.declaration.${w}.lab`, match: kw([w]) })),
-      { name: "keyword.other.reserved.lab", match: kw(RESERVED_KEYWORDS) },
     ],
   },
 
@@ -342,11 +370,13 @@ const repository = {
     name: "meta.use.lab",
     begin: "\\b(use)\\b",
     beginCaptures: { 1: { name: "keyword.declaration.use.lab" } },
-    end: "(;)|$",
+    // At the end of its line; or, after an unclosed block of signatures, at the next top-level item.
+    end: `(;)|$|(?=^\\s*(?:${alt(byLength(TOP_LEVEL))})${NOT_WORD})`,
     endCaptures: { 1: { name: "punctuation.terminator.statement.lab" } },
     patterns: [
       include("comments"),
       include("string"),
+      include("script-signatures"),
       { name: "entity.name.namespace.lab", match: `${RAW_ID}(?=${H}*::)` },
       { name: "punctuation.separator.namespace.lab", match: "::" },
       { name: "keyword.operator.wildcard.lab", match: "\\*" },
@@ -474,6 +504,247 @@ const repository = {
   },
 
   // -------------------------------------------------------------------------------------------
+  // Script functions: `script fn NAME(PARAMS) -> TYPE { RHAI }`, and the signatures of the
+  // functions of a Rhai file, `use "rules.rhai" { fn NAME(PARAMS) -> TYPE ... }`.
+
+  script: {
+    name: "meta.function.script.lab",
+    begin: `\\b(script)${NOT_WORD}`,
+    beginCaptures: { 1: { name: "keyword.declaration.script.lab" } },
+    // After its body; or, when the body is missing, where the next top-level item starts.
+    end: `(?<=\\})|(?=^\\s*(?:${alt(byLength(TOP_LEVEL))})${NOT_WORD})`,
+    patterns: [include("comments"), include("signature"), include("script-body"), include("invalid")],
+  },
+  "script-signatures": {
+    // The block of signatures after `use "rules.rhai"`.
+    name: "meta.use.signatures.lab",
+    begin: `(?<=")${H}*(\\{)`,
+    beginCaptures: { 1: { name: "punctuation.section.braces.begin.lab" } },
+    // Unclosed, it ends where the next top-level item starts.
+    end: `(\\})|(?=^\\s*(?:${alt(byLength(TOP_LEVEL))})${NOT_WORD})`,
+    endCaptures: { 1: { name: "punctuation.section.braces.end.lab" } },
+    patterns: [
+      include("comments"),
+      include("signature"),
+      { name: "punctuation.separator.comma.lab", match: "," },
+      { name: "punctuation.terminator.statement.lab", match: ";" },
+      include("invalid"),
+    ],
+  },
+  signature: {
+    // `fn NAME(PARAMS) -> TYPE`, the parameters written as a protocol's.
+    patterns: [
+      {
+        match: `\\b(fn)${NOT_WORD}(?:${H}*(${ID}))?`,
+        captures: {
+          1: { name: "keyword.declaration.fn.lab" },
+          2: { name: "entity.name.function.script.lab" },
+        },
+      },
+      include("parameters"),
+      {
+        // `-> text`, `-> list<length>`, `-> pose in mg.base`: the type's arguments and frame follow.
+        match: `(->)(?:${H}*(${ID}))?`,
+        captures: {
+          1: { name: "keyword.operator.arrow.lab" },
+          2: { name: "entity.name.type.lab" },
+        },
+      },
+      include("type-arguments"),
+      include("frame"),
+    ],
+  },
+  "script-body": {
+    // The body is Rhai. It ends at the brace that closes it: braces nest, and those in Rhai's
+    // strings, characters and comments do not count (as `script_body` in lab.pest reads it).
+    begin: "\\{",
+    beginCaptures: { 0: { name: "punctuation.section.block.begin.lab" } },
+    end: rhaiEnd("\\}"),
+    endCaptures: { 1: { name: "punctuation.section.block.end.lab" } },
+    contentName: "meta.embedded.block.rhai source.rhai",
+    patterns: [include("rhai")],
+  },
+  invalid: { name: "invalid.illegal.character.lab", match: "[^\\s]" },
+
+  // -------------------------------------------------------------------------------------------
+  // Rhai, inside a script body. Its scopes end in `.rhai`.
+
+  rhai: {
+    patterns: [
+      include("rhai-comments"),
+      include("rhai-string"),
+      include("rhai-template"),
+      include("rhai-char"),
+      include("rhai-braces"),
+      include("rhai-number"),
+      include("rhai-function"),
+      include("rhai-keywords"),
+      include("rhai-call"),
+      include("rhai-operators"),
+      include("rhai-punctuation"),
+      { name: "variable.other.rhai", match: RAW_ID },
+    ],
+  },
+  "rhai-comments": {
+    patterns: [
+      {
+        name: "comment.line.documentation.rhai",
+        begin: "//[/!](?!/)",
+        beginCaptures: { 0: { name: "punctuation.definition.comment.rhai" } },
+        end: "$",
+      },
+      {
+        name: "comment.line.double-slash.rhai",
+        begin: "//",
+        beginCaptures: { 0: { name: "punctuation.definition.comment.rhai" } },
+        end: "$",
+      },
+      include("rhai-block-comment"),
+    ],
+  },
+  "rhai-block-comment": {
+    // Rhai's block comments nest.
+    name: "comment.block.rhai",
+    begin: "/\\*",
+    beginCaptures: { 0: { name: "punctuation.definition.comment.begin.rhai" } },
+    end: rhaiEnd("\\*/"),
+    endCaptures: { 1: { name: "punctuation.definition.comment.end.rhai" } },
+    patterns: [include("rhai-block-comment")],
+  },
+  "rhai-string": {
+    // "text": it ends at its line's end unless the line ends in `\\` (a continued string).
+    name: "string.quoted.double.rhai",
+    begin: '"',
+    beginCaptures: { 0: { name: "punctuation.definition.string.begin.rhai" } },
+    // (vscode-textmate gives each line with its newline, and `$` also matches after it: hence `\\n`.)
+    end: `(")|(?<![\\\\\\n])$|${RHAI_STOP}`,
+    endCaptures: { 1: { name: "punctuation.definition.string.end.rhai" } },
+    // A doubled quote is a quote (Rhai's tokenizer), so the end is tried after the escapes.
+    applyEndPatternLast: true,
+    patterns: [include("rhai-escape"), { name: "constant.character.escape.rhai", match: '""' }],
+  },
+  "rhai-escape": {
+    // (`[^\\n]`, not `.`: the line's own newline is not escaped, and a `\\` at the end of a line
+    // continues the string on the next.)
+    name: "constant.character.escape.rhai",
+    match: "\\\\(?:x[0-9A-Fa-f]{2}|u[0-9A-Fa-f]{4}|U[0-9A-Fa-f]{8}|[^\\n]|$)",
+  },
+  "rhai-template": {
+    // `text ${expression} text`, over any number of lines; no escapes but a doubled backtick.
+    name: "string.template.rhai",
+    begin: "`",
+    beginCaptures: { 0: { name: "punctuation.definition.string.begin.rhai" } },
+    end: rhaiEnd("`"),
+    endCaptures: { 1: { name: "punctuation.definition.string.end.rhai" } },
+    applyEndPatternLast: true,
+    patterns: [
+      { name: "constant.character.escape.rhai", match: "``" },
+      {
+        name: "meta.interpolation.rhai",
+        begin: "\\$\\{",
+        beginCaptures: { 0: { name: "punctuation.section.interpolation.begin.rhai" } },
+        end: rhaiEnd("\\}"),
+        endCaptures: { 1: { name: "punctuation.section.interpolation.end.rhai" } },
+        contentName: "meta.embedded.line.rhai",
+        patterns: [include("rhai")],
+      },
+    ],
+  },
+  "rhai-char": {
+    name: "string.quoted.single.char.rhai",
+    match: "(')((?:\\\\(?:x[0-9A-Fa-f]{2}|u[0-9A-Fa-f]{4}|U[0-9A-Fa-f]{8}|.)|[^'\\\\]))(')",
+    captures: {
+      1: { name: "punctuation.definition.string.begin.rhai" },
+      2: { patterns: [include("rhai-escape")] },
+      3: { name: "punctuation.definition.string.end.rhai" },
+    },
+  },
+  "rhai-braces": {
+    // A block, or an object map `#{ a: 1 }`.
+    name: "meta.braces.rhai",
+    begin: "(#)?(\\{)",
+    beginCaptures: {
+      1: { name: "punctuation.definition.map.rhai" },
+      2: { name: "punctuation.section.braces.begin.rhai" },
+    },
+    end: rhaiEnd("\\}"),
+    endCaptures: { 1: { name: "punctuation.section.braces.end.rhai" } },
+    patterns: [include("rhai")],
+  },
+  "rhai-number": {
+    patterns: [
+      { name: "constant.numeric.integer.hexadecimal.rhai", match: `\\b0x[0-9A-Fa-f_]+${NOT_WORD}` },
+      { name: "constant.numeric.integer.octal.rhai", match: `\\b0o[0-7_]+${NOT_WORD}` },
+      { name: "constant.numeric.integer.binary.rhai", match: `\\b0b[01_]+${NOT_WORD}` },
+      {
+        name: "constant.numeric.float.rhai",
+        match: `\\b\\d[\\d_]*(?:\\.\\d[\\d_]*(?:[eE][+-]?\\d+)?|[eE][+-]?\\d+)${NOT_WORD}`,
+      },
+      { name: "constant.numeric.integer.rhai", match: `\\b\\d[\\d_]*${NOT_WORD}` },
+    ],
+  },
+  "rhai-function": {
+    // `fn helper(x)`, `private fn helper(x)`: a function of the body's own.
+    match: `\\b(fn)${H}+(${RAW_ID})`,
+    captures: {
+      1: { name: "storage.type.function.rhai" },
+      2: { name: "entity.name.function.rhai" },
+    },
+  },
+  "rhai-keywords": {
+    patterns: [
+      { name: "keyword.control.rhai", match: kw(RHAI_CONTROL_KEYWORDS) },
+      { name: "keyword.control.import.rhai", match: kw(RHAI_MODULE_KEYWORDS) },
+      { name: "storage.type.rhai", match: kw(RHAI_STORAGE_KEYWORDS) },
+      { name: "storage.type.function.rhai", match: kw(["fn"]) },
+      { name: "storage.modifier.rhai", match: kw(RHAI_MODIFIERS) },
+      { name: "variable.language.this.rhai", match: kw(["this"]) },
+      {
+        match: `\\b(?:(true)|(false))${NOT_WORD}`,
+        captures: {
+          1: { name: "constant.language.boolean.true.rhai" },
+          2: { name: "constant.language.boolean.false.rhai" },
+        },
+      },
+    ],
+  },
+  "rhai-call": {
+    // `contains(l)`, `l.make_upper()`, `Fn("f")`, `f.call(x)`, `f!(x)`.
+    match: `(${RAW_ID})(!)?(?=${H}*\\()`,
+    captures: {
+      1: { name: "meta.function-call.rhai entity.name.function.rhai" },
+      2: { name: "meta.function-call.rhai punctuation.definition.macro.rhai" },
+    },
+  },
+  "rhai-operators": {
+    patterns: [
+      { name: "keyword.operator.arrow.rhai", match: "=>" },
+      { name: "keyword.operator.range.rhai", match: "\\.\\.=?" },
+      { name: "keyword.operator.null-coalescing.rhai", match: "\\?\\?" },
+      { name: "keyword.operator.comparison.rhai", match: "==|!=|<=|>=|<(?!<)|(?<!>)>(?!>)" },
+      { name: "keyword.operator.logical.rhai", match: "&&|\\|\\||!" },
+      { name: "keyword.operator.assignment.compound.rhai", match: "(?:\\*\\*|<<|>>|[-+*/%&|^])=" },
+      { name: "keyword.operator.assignment.rhai", match: "=" },
+      { name: "keyword.operator.bitwise.rhai", match: "<<|>>|[&|^]" },
+      { name: "keyword.operator.arithmetic.rhai", match: "\\*\\*|[-+*/%]" },
+    ],
+  },
+  "rhai-punctuation": {
+    patterns: [
+      { name: "punctuation.separator.namespace.rhai", match: "::" },
+      { name: "punctuation.accessor.optional.rhai", match: "\\?[.\\[]" },
+      { name: "punctuation.accessor.rhai", match: "\\." },
+      { name: "punctuation.separator.comma.rhai", match: "," },
+      { name: "punctuation.terminator.statement.rhai", match: ";" },
+      { name: "punctuation.separator.colon.rhai", match: ":" },
+      { name: "punctuation.section.parens.begin.rhai", match: "\\(" },
+      { name: "punctuation.section.parens.end.rhai", match: "\\)" },
+      { name: "punctuation.section.brackets.begin.rhai", match: "\\[" },
+      { name: "punctuation.section.brackets.end.rhai", match: "\\]" },
+    ],
+  },
+
+  // -------------------------------------------------------------------------------------------
   // Protocols and statements
 
   protocol: {
@@ -484,7 +755,7 @@ const repository = {
       2: { name: "entity.name.function.protocol.lab" },
     },
     // After its body; or, when the body is missing, where the next top-level item starts.
-    end: `(?<=\\})|(?=^\\s*(?:${alt([...KINDS, "use", "lab", "protocol"])})${NOT_WORD})`,
+    end: `(?<=\\})|(?=^\\s*(?:${alt(byLength(TOP_LEVEL))})${NOT_WORD})`,
     patterns: [include("comments"), include("parameters"), include("statement-block")],
   },
   parameters: {
@@ -509,14 +780,16 @@ const repository = {
     ],
   },
   "type-arguments": {
-    // `list<station>` in a parameter's or a `let`'s type.
-    begin: `(?<=${WORD_CHAR})${H}*(<)(?=${H}*${RAW_ID}${H}*[,>])`,
+    // `list<station>`, `map<list<length>>`, `list<pose in mg.base>` in a parameter's, a `let`'s or
+    // a script function's type.
+    begin: `(?<=${WORD_CHAR})${H}*(<)(?=${H}*${RAW_ID}(?:${H}+in${H}+${RAW_ID}(?:${H}*\\.${H}*${RAW_ID})*)?${H}*[,<>])`,
     beginCaptures: { 1: { name: "punctuation.definition.type-arguments.begin.lab" } },
     end: ">",
     endCaptures: { 0: { name: "punctuation.definition.type-arguments.end.lab" } },
     patterns: [
       include("type-arguments"),
       { name: "punctuation.separator.comma.lab", match: "," },
+      include("frame"),
       { name: "entity.name.type.lab", match: RAW_ID },
     ],
   },
@@ -620,6 +893,7 @@ const grammar = {
     include("use"),
     include("lab-header"),
     include("protocol"),
+    include("script"),
     include("declaration"),
     include("declaration-block"),
     include("expression"),

@@ -77,12 +77,25 @@ describe("the grammar file", () => {
     assert.deepEqual([...names].filter((n) => !used.has(n)), [], "unused rules");
   });
 
-  test("names every scope with the .lab suffix", () => {
-    // (The grammar's own `name` is its display name, not a scope.)
-    for (const rule of rules([grammarJson.patterns, grammarJson.repository])) {
-      for (const name of [rule.name, rule.contentName].filter((n) => typeof n === "string")) {
-        for (const scope of name.split(" ")) assert.match(scope, /\.lab$/, scope);
-      }
+  test("names every scope with the .lab suffix, and Rhai's with .rhai", () => {
+    // (The grammar's own `name` is its display name, not a scope.) The Rhai of script bodies is
+    // embedded: its rules are the `rhai*` ones, entered only through `script-body`.
+    const scopes = (node) =>
+      [...rules(node)].flatMap((rule) =>
+        [rule.name, rule.contentName].filter((n) => typeof n === "string").flatMap((n) => n.split(" ")),
+      );
+    const { "script-body": body, ...lab } = grammarJson.repository;
+    const rhai = Object.fromEntries(Object.entries(lab).filter(([key]) => key.startsWith("rhai")));
+    for (const key of Object.keys(rhai)) delete lab[key];
+    assert.ok(Object.keys(rhai).length > 5, "no Rhai rules");
+    for (const scope of scopes([grammarJson.patterns, lab])) assert.match(scope, /\.lab$/, scope);
+    for (const scope of scopes(rhai)) assert.match(scope, /\.rhai$/, scope);
+    assert.equal(body.contentName, "meta.embedded.block.rhai source.rhai");
+    assert.deepEqual(body.patterns, [{ include: "#rhai" }]);
+    for (const scope of scopes([{ ...body, contentName: undefined, patterns: undefined }])) assert.match(scope, /\.lab$/, scope);
+    // Only the body (and Rhai's own rules) include Rhai.
+    for (const [key, rule] of Object.entries(lab)) {
+      for (const r of rules(rule)) assert.ok(!(r.include ?? "").startsWith("#rhai"), `${key} includes ${r.include}`);
     }
   });
 });

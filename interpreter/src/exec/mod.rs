@@ -15,6 +15,7 @@ use crate::drivers::traits::{Arm, TouchProbe};
 use crate::drivers::Devices;
 use crate::model::{Frame, Gripper, Lab, Tool};
 use crate::plan::{Expr, Plan, Resource, Rough, StationRef, Step, StepKind};
+use crate::script::ScriptRuntime;
 use crate::source::Location;
 use futures::future::BoxFuture;
 use futures::stream::{FuturesUnordered, StreamExt};
@@ -45,6 +46,8 @@ pub struct ExecOptions {
     pub timeline: bool,
     /// Stops the run, and every device, when notified (Ctrl-C).
     pub cancel: Option<Arc<tokio::sync::Notify>>,
+    /// Seeds `random()` in script functions, so that a dry-run repeats exactly.
+    pub seed: u64,
 }
 
 impl Default for ExecOptions {
@@ -59,6 +62,7 @@ impl Default for ExecOptions {
             strategy: None,
             timeline: true,
             cancel: None,
+            seed: 0,
         }
     }
 }
@@ -193,6 +197,8 @@ pub struct Executor<'a> {
     start: tokio::time::Instant,
     /// Where to publish the id of each step as it starts (the simulator's fault injection).
     progress: Option<Arc<AtomicU32>>,
+    /// The plan's script functions, compiled; the error if they do not compile.
+    scripts: Option<Result<ScriptRuntime, String>>,
 }
 
 impl<'a> Executor<'a> {
@@ -201,7 +207,8 @@ impl<'a> Executor<'a> {
         for param in &plan.params {
             state.params.insert(param.name.clone(), from_plan(&param.value));
         }
-        Executor { plan, devices, options, state: Mutex::new(state), start: tokio::time::Instant::now(), progress: None }
+        let scripts = (!plan.scripts.is_empty()).then(|| ScriptRuntime::new(&plan.scripts, &plan.lab.script_limits, options.seed));
+        Executor { plan, devices, options, state: Mutex::new(state), start: tokio::time::Instant::now(), progress: None, scripts }
     }
 
     pub fn with_progress(mut self, progress: Arc<AtomicU32>) -> Executor<'a> {
@@ -261,7 +268,12 @@ impl<'a> Executor<'a> {
 
     fn eval(&self, expr: &Expr) -> Result<RtValue, ExecError> {
         let state = self.state();
-        let scope = Scope { lab: self.lab(), params: &state.params, vars: &state.vars, zone_empty: &state.zone_empty };
+        let scripts = match &self.scripts {
+            None => None,
+            Some(Ok(runtime)) => Some(runtime),
+            Some(Err(message)) => return Err(ExecError::Eval(message.clone())),
+        };
+        let scope = Scope { lab: self.lab(), params: &state.params, vars: &state.vars, zone_empty: &state.zone_empty, scripts };
         scope.eval(expr).map_err(ExecError::Eval)
     }
 
@@ -342,6 +354,11 @@ impl<'a> Executor<'a> {
         loop {
             let started = self.now();
             let outcome = self.step_once(step).await;
+            if let Some(Ok(scripts)) = &self.scripts {
+                for text in scripts.take_printed() {
+                    self.log(step.id, format!("script: {text}"));
+                }
+            }
             let failure = match outcome {
                 Ok(()) => {
                     self.record(step, started);

@@ -32,6 +32,8 @@ pub enum RtValue {
     Offset([f64; 6]),
     Tuple(Vec<RtValue>),
     List(Vec<RtValue>),
+    /// Values by text key, from a script function.
+    Map(std::collections::BTreeMap<String, RtValue>),
     Entity {
         kind: Kind,
         name: String,
@@ -79,6 +81,10 @@ impl RtValue {
             RtValue::Tuple(items) | RtValue::List(items) => {
                 let parts: Vec<String> = items.iter().map(RtValue::describe).collect();
                 format!("[{}]", parts.join(", "))
+            }
+            RtValue::Map(entries) => {
+                let parts: Vec<String> = entries.iter().map(|(k, v)| format!("\"{k}\": {}", v.describe())).collect();
+                format!("{{{}}}", parts.join(", "))
             }
             RtValue::Entity { name, .. } => name.clone(),
             RtValue::Detection { label, .. } => format!("QR \"{label}\""),
@@ -146,6 +152,8 @@ pub struct Scope<'a> {
     pub params: &'a HashMap<String, RtValue>,
     pub vars: &'a HashMap<String, RtValue>,
     pub zone_empty: &'a HashMap<String, bool>,
+    /// The plan's script functions.
+    pub scripts: Option<&'a crate::script::ScriptRuntime>,
 }
 
 pub type EvalResult = Result<RtValue, String>;
@@ -256,6 +264,8 @@ impl Scope<'_> {
             (RtValue::Detection { pose, frame, .. }, "pose") => Ok(RtValue::Pose { pose: *pose, frame: Some(frame.clone()) }),
             (RtValue::List(items), "count") => Ok(RtValue::Count(items.len() as u64)),
             (RtValue::List(items), "empty") => Ok(RtValue::Bool(items.is_empty())),
+            (RtValue::Map(entries), "count") => Ok(RtValue::Count(entries.len() as u64)),
+            (RtValue::Map(entries), "empty") => Ok(RtValue::Bool(entries.is_empty())),
             (base, member) => Err(format!("{} has no `{member}`", base.describe())),
         }
     }
@@ -274,6 +284,7 @@ impl Scope<'_> {
             (RtValue::List(items), RtValue::Count(i)) => {
                 items.get(*i as usize).cloned().ok_or_else(|| format!("index {i} is past the end of a list of {}", items.len()))
             }
+            (RtValue::Map(entries), RtValue::Text(key)) => entries.get(key).cloned().ok_or_else(|| format!("the map has no key \"{key}\"")),
             (base, index) => Err(format!("cannot index {} with {}", base.describe(), index.describe())),
         }
     }
@@ -304,7 +315,11 @@ impl Scope<'_> {
                 let k = args.first().map(|a| self.eval(&a.value)).transpose()?.and_then(|v| v.as_f64()).ok_or("`iqr` takes a factor")?;
                 Ok(RtValue::Filter(k))
             }
-            other => Err(format!("unknown function `{other}`")),
+            other => {
+                let Some(scripts) = self.scripts else { return Err(format!("unknown function `{other}`")) };
+                let values = args.iter().map(|a| self.eval(&a.value)).collect::<Result<Vec<_>, _>>()?;
+                scripts.call(other, &values)
+            }
         }
     }
 }

@@ -1,0 +1,304 @@
+//! The Rhai engine script functions run in: what they can call, and what stops them.
+//!
+//! The engine starts empty (`Engine::new_raw`) and gets Rhai's standard library without its clock,
+//! plus the two types that carry the language's units and frames across: [`Quantity`] and
+//! [`ScriptPose`]. It has no `import` (the crate is built without modules), no `eval`, no file,
+//! network, process or environment functions, and `print` goes to the run's log instead of the
+//! terminal. Every call is bounded by the lab's [`ScriptLimits`]: operations, call depth, string,
+//! array and map sizes, and wall time.
+
+use crate::model::{Frame, ScriptLimits};
+use crate::units::{find_unit, Dim, UNITS};
+use nalgebra::Isometry3;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rhai::packages::{Package, StandardPackage};
+use rhai::{Dynamic, Engine, EvalAltResult, Position, FLOAT, INT};
+use std::cell::Cell;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// A quantity inside a script: its value in the language's canonical unit and its dimension.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Quantity {
+    pub value: f64,
+    pub dim: Dim,
+}
+
+impl Quantity {
+    /// The value in `unit`, if the unit has this dimension.
+    pub fn to(self, unit: &str) -> Result<f64, String> {
+        let def = find_unit(unit).ok_or_else(|| format!("unknown unit \"{unit}\""))?;
+        if def.dim != self.dim {
+            return Err(format!("a {} cannot be given in {unit}", self.dim.name()));
+        }
+        Ok(if def.radian { self.value.to_radians() } else { self.value * def.factor.1 as f64 / def.factor.0 as f64 })
+    }
+
+    /// The value in the unit the language shows this dimension in.
+    pub fn shown(self) -> (f64, String) {
+        let unit = self.dim.canonical_unit();
+        (self.to(&unit).unwrap_or(self.value), unit)
+    }
+
+    pub fn describe(self) -> String {
+        let (value, unit) = self.shown();
+        format!("{} {unit}", crate::units::format_float(value))
+    }
+}
+
+/// A pose inside a script, with the frame it is in (if it has one).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScriptPose {
+    pub pose: Isometry3<f64>,
+    pub frame: Option<Frame>,
+}
+
+impl ScriptPose {
+    pub fn describe(&self) -> String {
+        let t = self.pose.translation.vector;
+        let (r, p, y) = self.pose.rotation.euler_angles();
+        let frame = self.frame.as_ref().map(|f| format!(" in {f}")).unwrap_or_default();
+        format!(
+            "pose(x: {} mm, y: {} mm, z: {} mm, roll: {} deg, pitch: {} deg, yaw: {} deg){frame}",
+            fmt(t.x),
+            fmt(t.y),
+            fmt(t.z),
+            fmt(r.to_degrees()),
+            fmt(p.to_degrees()),
+            fmt(y.to_degrees())
+        )
+    }
+}
+
+fn fmt(x: f64) -> String {
+    crate::units::format_float((x * 1e6).round() / 1e6)
+}
+
+type Fallible<T> = Result<T, Box<EvalAltResult>>;
+
+fn fail<T>(message: impl Into<String>) -> Fallible<T> {
+    Err(Box::new(EvalAltResult::ErrorRuntime(Dynamic::from(message.into()), Position::NONE)))
+}
+
+thread_local! {
+    /// When the call running on this thread must stop, and the bytes the thread held when it
+    /// began. Each thread runs one script call at a time, and the engine's progress callback
+    /// runs on the calling thread.
+    static DEADLINE: Cell<Option<Instant>> = const { Cell::new(None) };
+    static HELD_AT_START: Cell<isize> = const { Cell::new(0) };
+}
+
+/// What the engine's callbacks share with the runtime.
+pub struct Shared {
+    pub rng: Mutex<ChaCha8Rng>,
+    /// What scripts printed, for the run's log.
+    pub printed: Mutex<Vec<String>>,
+}
+
+/// Runs `f` with the wall-time limit set for this thread, counting memory from now.
+pub fn with_deadline<T>(limit: Duration, f: impl FnOnce() -> T) -> T {
+    let previous = DEADLINE.with(|d| d.replace(Some(Instant::now() + limit)));
+    let previous_held = HELD_AT_START.with(|h| h.replace(super::memory::held().unwrap_or(0)));
+    let out = f();
+    DEADLINE.with(|d| d.set(previous));
+    HELD_AT_START.with(|h| h.set(previous_held));
+    out
+}
+
+/// The values the progress callback stops a script with when its time or memory is up.
+pub const TIME_UP: &str = "labflow: time limit";
+pub const MEMORY_UP: &str = "labflow: memory limit";
+
+/// Functions the engine provides that are keywords rather than registered functions.
+pub const KEYWORD_FUNCTIONS: &[&str] = &["print", "debug", "type_of", "Fn", "call", "curry", "is_def_var", "is_def_fn", "is_shared"];
+
+/// An engine with the sandbox and the language's types. `seed` seeds `random()`.
+pub fn engine(limits: &ScriptLimits, seed: u64) -> (Engine, Arc<Shared>) {
+    let shared = Arc::new(Shared { rng: Mutex::new(ChaCha8Rng::seed_from_u64(seed)), printed: Mutex::new(Vec::new()) });
+    // Building Rhai's standard library costs far more than the rest of the engine; it is
+    // immutable, so every engine shares one.
+    static STANDARD: std::sync::OnceLock<StandardPackage> = std::sync::OnceLock::new();
+    let mut engine = Engine::new_raw();
+    STANDARD.get_or_init(StandardPackage::new).register_into_engine(&mut engine);
+    engine.set_optimization_level(rhai::OptimizationLevel::None);
+    engine.set_strict_variables(true);
+    engine.set_fail_on_invalid_map_property(true);
+    engine.disable_symbol("eval");
+    engine.set_max_operations(limits.operations);
+    engine.set_max_call_levels(limits.call_depth);
+    engine.set_max_string_size(limits.string_size);
+    engine.set_max_array_size(limits.array_size);
+    engine.set_max_map_size(limits.map_size);
+    let memory = isize::try_from(limits.memory_mb.saturating_mul(1 << 20)).unwrap_or(isize::MAX);
+    engine.on_progress(move |operations| {
+        if let Some(held) = super::memory::held() {
+            if held.saturating_sub(HELD_AT_START.with(Cell::get)) > memory {
+                return Some(Dynamic::from(MEMORY_UP));
+            }
+        }
+        if operations % 256 != 0 {
+            return None;
+        }
+        let late = DEADLINE.with(|d| d.get().is_some_and(|deadline| Instant::now() >= deadline));
+        late.then(|| Dynamic::from(TIME_UP))
+    });
+    let sink = shared.clone();
+    engine.on_print(move |text| sink.printed.lock().unwrap_or_else(|p| p.into_inner()).push(text.to_string()));
+    let sink = shared.clone();
+    engine.on_debug(move |text, _, _| sink.printed.lock().unwrap_or_else(|p| p.into_inner()).push(text.to_string()));
+    let rng = shared.clone();
+    engine.register_fn("random", move || -> FLOAT { rng.rng.lock().unwrap_or_else(|p| p.into_inner()).random::<f64>() });
+    register_quantity(&mut engine);
+    register_pose(&mut engine);
+    (engine, shared)
+}
+
+fn register_quantity(engine: &mut Engine) {
+    engine.register_type_with_name::<Quantity>("quantity");
+    // `mm(5)`, `deg(90.0)`: one constructor per unit that is one word (`min` would read as the
+    // minimum, so minutes are `quantity(2, "min")`).
+    for unit in UNITS.iter().filter(|u| !u.name.contains('/') && u.name != "min") {
+        let name = unit.name;
+        engine.register_fn(name, move |x: INT| make(x as f64, name));
+        engine.register_fn(name, move |x: FLOAT| make(x, name));
+    }
+    engine.register_fn("quantity", |x: INT, unit: &str| make(x as f64, unit));
+    engine.register_fn("quantity", |x: FLOAT, unit: &str| make(x, unit));
+    engine.register_fn("to", |q: &mut Quantity, unit: &str| -> Fallible<FLOAT> { q.to(unit).or_else(fail) });
+    engine.register_get("value", |q: &mut Quantity| -> FLOAT { q.shown().0 });
+    engine.register_get("unit", |q: &mut Quantity| -> String { q.shown().1 });
+    engine.register_fn("to_string", |q: &mut Quantity| q.describe());
+    engine.register_fn("to_debug", |q: &mut Quantity| q.describe());
+    engine.register_fn("abs", |q: Quantity| Quantity { value: q.value.abs(), dim: q.dim });
+    engine.register_fn("+", |a: Quantity, b: Quantity| same(a, b, "+").map(|d| Quantity { value: a.value + b.value, dim: d }));
+    engine.register_fn("-", |a: Quantity, b: Quantity| same(a, b, "-").map(|d| Quantity { value: a.value - b.value, dim: d }));
+    engine.register_fn("-", |a: Quantity| Quantity { value: -a.value, dim: a.dim });
+    engine.register_fn("*", |a: Quantity, k: FLOAT| Quantity { value: a.value * k, dim: a.dim });
+    engine.register_fn("*", |a: Quantity, k: INT| Quantity { value: a.value * k as f64, dim: a.dim });
+    engine.register_fn("*", |k: FLOAT, a: Quantity| Quantity { value: a.value * k, dim: a.dim });
+    engine.register_fn("*", |k: INT, a: Quantity| Quantity { value: a.value * k as f64, dim: a.dim });
+    engine.register_fn("/", |a: Quantity, k: FLOAT| divide(a.value, k).map(|v| Quantity { value: v, dim: a.dim }));
+    engine.register_fn("/", |a: Quantity, k: INT| divide(a.value, k as f64).map(|v| Quantity { value: v, dim: a.dim }));
+    engine.register_fn("*", |a: Quantity, b: Quantity| product(a.value * b.value, a.dim.times(b.dim)));
+    engine.register_fn("/", |a: Quantity, b: Quantity| divide(a.value, b.value).map(|v| product(v, a.dim.per(b.dim))));
+    engine.register_fn("==", |a: Quantity, b: Quantity| same(a, b, "==").map(|_| a.value == b.value));
+    engine.register_fn("!=", |a: Quantity, b: Quantity| same(a, b, "!=").map(|_| a.value != b.value));
+    engine.register_fn("<", |a: Quantity, b: Quantity| same(a, b, "<").map(|_| a.value < b.value));
+    engine.register_fn("<=", |a: Quantity, b: Quantity| same(a, b, "<=").map(|_| a.value <= b.value));
+    engine.register_fn(">", |a: Quantity, b: Quantity| same(a, b, ">").map(|_| a.value > b.value));
+    engine.register_fn(">=", |a: Quantity, b: Quantity| same(a, b, ">=").map(|_| a.value >= b.value));
+}
+
+fn make(x: f64, unit: &str) -> Fallible<Quantity> {
+    let Some(def) = find_unit(unit) else { return fail(format!("unknown unit \"{unit}\"")) };
+    if !x.is_finite() {
+        return fail(format!("{x} {unit} is not a finite quantity"));
+    }
+    let value = if def.radian { x.to_degrees() } else { x * def.factor.0 as f64 / def.factor.1 as f64 };
+    Ok(Quantity { value, dim: def.dim })
+}
+
+fn same(a: Quantity, b: Quantity, op: &str) -> Fallible<Dim> {
+    if a.dim == b.dim {
+        Ok(a.dim)
+    } else {
+        fail(format!("cannot apply `{op}` to a {} ({}) and a {} ({})", a.dim.name(), a.describe(), b.dim.name(), b.describe()))
+    }
+}
+
+fn divide(a: f64, b: f64) -> Fallible<f64> {
+    if b == 0.0 {
+        fail("division by zero")
+    } else {
+        Ok(a / b)
+    }
+}
+
+/// A product or quotient: a plain number when the dimensions cancel.
+fn product(value: f64, dim: Dim) -> Dynamic {
+    if dim.is_none() {
+        Dynamic::from_float(value)
+    } else {
+        Dynamic::from(Quantity { value, dim })
+    }
+}
+
+fn register_pose(engine: &mut Engine) {
+    engine.register_type_with_name::<ScriptPose>("pose");
+    engine.register_fn("pose", |x: Quantity, y: Quantity, z: Quantity| -> Fallible<ScriptPose> { new_pose([x, y, z], None) });
+    engine.register_fn(
+        "pose",
+        |x: Quantity, y: Quantity, z: Quantity, roll: Quantity, pitch: Quantity, yaw: Quantity| -> Fallible<ScriptPose> {
+            new_pose([x, y, z], Some([roll, pitch, yaw]))
+        },
+    );
+    for (name, axis) in [("x", 0usize), ("y", 1), ("z", 2)] {
+        engine.register_get(name, move |p: &mut ScriptPose| Quantity { value: p.pose.translation.vector[axis], dim: Dim::LENGTH });
+    }
+    for (name, axis) in [("roll", 0usize), ("pitch", 1), ("yaw", 2)] {
+        engine.register_get(name, move |p: &mut ScriptPose| {
+            let (r, pi, y) = p.pose.rotation.euler_angles();
+            Quantity { value: [r, pi, y][axis].to_degrees(), dim: Dim::ANGLE }
+        });
+    }
+    engine.register_get("frame", |p: &mut ScriptPose| -> String { p.frame.as_ref().map(|f| f.to_string()).unwrap_or_default() });
+    engine.register_fn("offset", |p: &mut ScriptPose, x: Quantity, y: Quantity, z: Quantity| -> Fallible<ScriptPose> {
+        offset(p, [x, y, z], None)
+    });
+    engine.register_fn(
+        "offset",
+        |p: &mut ScriptPose,
+         x: Quantity,
+         y: Quantity,
+         z: Quantity,
+         roll: Quantity,
+         pitch: Quantity,
+         yaw: Quantity|
+         -> Fallible<ScriptPose> { offset(p, [x, y, z], Some([roll, pitch, yaw])) },
+    );
+    engine.register_fn("distance", |a: &mut ScriptPose, b: ScriptPose| -> Fallible<Quantity> {
+        if a.frame != b.frame {
+            return fail(format!("the poses are in different frames ({} and {})", frame_name(&a.frame), frame_name(&b.frame)));
+        }
+        Ok(Quantity { value: (a.pose.translation.vector - b.pose.translation.vector).norm(), dim: Dim::LENGTH })
+    });
+    engine.register_fn("to_string", |p: &mut ScriptPose| p.describe());
+    engine.register_fn("to_debug", |p: &mut ScriptPose| p.describe());
+}
+
+fn frame_name(frame: &Option<Frame>) -> String {
+    frame.as_ref().map(|f| format!("`{f}`")).unwrap_or_else(|| "none".to_string())
+}
+
+fn lengths(xyz: [Quantity; 3]) -> Fallible<[f64; 3]> {
+    for (q, axis) in xyz.iter().zip(["x", "y", "z"]) {
+        if q.dim != Dim::LENGTH {
+            return fail(format!("{axis} must be a length, not a {} ({})", q.dim.name(), q.describe()));
+        }
+    }
+    Ok([xyz[0].value, xyz[1].value, xyz[2].value])
+}
+
+fn angles(rpy: Option<[Quantity; 3]>) -> Fallible<[f64; 3]> {
+    let Some(rpy) = rpy else { return Ok([0.0; 3]) };
+    for (q, axis) in rpy.iter().zip(["roll", "pitch", "yaw"]) {
+        if q.dim != Dim::ANGLE {
+            return fail(format!("{axis} must be an angle, not a {} ({})", q.dim.name(), q.describe()));
+        }
+    }
+    Ok([rpy[0].value, rpy[1].value, rpy[2].value])
+}
+
+fn new_pose(xyz: [Quantity; 3], rpy: Option<[Quantity; 3]>) -> Fallible<ScriptPose> {
+    let [x, y, z] = lengths(xyz)?;
+    let [r, p, w] = angles(rpy)?;
+    Ok(ScriptPose { pose: crate::exec::value::isometry(x, y, z, r, p, w), frame: None })
+}
+
+fn offset(p: &ScriptPose, xyz: [Quantity; 3], rpy: Option<[Quantity; 3]>) -> Fallible<ScriptPose> {
+    let [x, y, z] = lengths(xyz)?;
+    let [r, pi, w] = angles(rpy)?;
+    Ok(ScriptPose { pose: crate::exec::value::apply_offset(&p.pose, &[x, y, z, r, pi, w], 1.0), frame: p.frame.clone() })
+}
+
