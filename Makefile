@@ -16,12 +16,14 @@ build: deps
 	$(CARGO) build --release --locked
 
 # The main job: check the example protocols, compile the CMC protocol to its plan, dry-run it
-# in virtual time, then run it 1,000 times over disturbances and noise.
+# in virtual time, then run it 1,000 times over disturbances and noise; then QR sorting with
+# every camera frame rendered and read by the OpenCV pipeline.
 demo: build
 	$(LABFLOW) check $(EXAMPLES)
 	$(LABFLOW) plan protocols/cmc.lab
 	$(LABFLOW) dry-run protocols/cmc.lab
 	$(LABFLOW) dry-run protocols/cmc.lab --runs 1000
+	$(LABFLOW) dry-run protocols/qr_sort.lab --vision rendered
 
 # The whole suite: formatting, lints, unit and integration tests (the examples are checked clean
 # by tests/examples.rs), the example protocols' formatting, and the VS Code extension's tests

@@ -93,10 +93,17 @@ enum Command {
         /// Leave out the timeline.
         #[arg(long)]
         no_timeline: bool,
+        /// How the simulated cameras see: `model` (noise over the truth, fast) or `rendered`
+        /// (each frame rendered through the camera model and read by the OpenCV pipeline).
+        #[arg(long, value_enum, default_value_t = VisionMode::Model)]
+        vision: VisionMode,
         /// How to print the result.
         #[arg(long, value_enum, default_value_t = Format::Human)]
         format: Format,
     },
+    /// Calibrate a camera, a table homography or a camera on a robot's tool.
+    #[command(subcommand)]
+    Calibrate(Calibrate),
     /// Format files in the one canonical layout (in place), or check that they are.
     Fmt {
         #[arg(required = true)]
@@ -109,6 +116,86 @@ enum Command {
     Lsp,
     /// Explain a diagnostic code, e.g. `labflow explain E0301`.
     Explain { code: String },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum VisionMode {
+    Model,
+    Rendered,
+}
+
+#[derive(Subcommand)]
+enum Calibrate {
+    /// Intrinsics and distortion from images of a chessboard; writes the calibration file and
+    /// prints the RMS reprojection error.
+    Camera {
+        #[arg(required = true)]
+        images: Vec<PathBuf>,
+        /// Inner corners across and down.
+        #[arg(long, default_value = "9x6")]
+        board: String,
+        /// The printed square's side, mm.
+        #[arg(long, default_value_t = 25.0)]
+        square: f64,
+        /// Fit the sixth-order radial term too (wide-angle lenses).
+        #[arg(long)]
+        free_k3: bool,
+        /// Where to write the calibration file.
+        #[arg(long, short, default_value = "camera.toml")]
+        output: PathBuf,
+    },
+    /// The undistorted-pixel → table homography from four or more point pairs (a CSV with a
+    /// `u,v,x,y` header); prints each pair's residual.
+    Homography {
+        pairs: PathBuf,
+        /// Where to write the homography.
+        #[arg(long, short, default_value = "homography.toml")]
+        output: PathBuf,
+    },
+    /// The camera → tool transform of an eye-in-hand camera from robot poses and marker
+    /// observations (JSON: a list of `{ "tool": POSE, "marker": POSE }`, mm and degrees or
+    /// quaternions); prints each sample's residual and the camera's `mount:`.
+    HandEye {
+        samples: PathBuf,
+        /// tsai, park, horaud, andreff or daniilidis.
+        #[arg(long, default_value = "park")]
+        method: String,
+        /// The arm whose tool carries the camera, for the `mount:` line.
+        #[arg(long, default_value = "arm")]
+        arm: String,
+        /// Also write the result as JSON.
+        #[arg(long, short)]
+        output: Option<PathBuf>,
+    },
+}
+
+fn calibrate(command: Calibrate) -> i32 {
+    use crate::calibrate::{self as cal, Failure};
+    let result = match command {
+        Calibrate::Camera { images, board, square, free_k3, output } => match cal::parse_board(&board) {
+            Ok(board) => cal::camera(&images, board, square, free_k3, &output),
+            Err(e) => Err(Failure::Input(e)),
+        },
+        Calibrate::Homography { pairs, output } => cal::homography(&pairs, &output),
+        Calibrate::HandEye { samples, method, arm, output } => match cal::parse_method(&method) {
+            Ok(method) => cal::hand_eye(&samples, method, &arm, output.as_deref()),
+            Err(e) => Err(Failure::Input(e)),
+        },
+    };
+    match result {
+        Ok(report) => {
+            print!("{report}");
+            EXIT_OK
+        }
+        Err(Failure::Input(message)) => {
+            eprintln!("error: {message}");
+            EXIT_USAGE
+        }
+        Err(Failure::Calibration(message)) => {
+            eprintln!("error: {message}");
+            EXIT_ERRORS
+        }
+    }
 }
 
 pub fn main() -> i32 {
@@ -128,11 +215,23 @@ pub fn main() -> i32 {
     match cli.command {
         Command::Check { files, format } => check(&files, format, style),
         Command::Plan { file, json, protocol, params, output } => plan(&file, json, protocol.as_deref(), &params, output.as_deref(), style),
-        Command::DryRun { file, protocol, params, seed, runs, strategy, faults, disturbance, touch_noise, no_timeline, format } => {
-            let request =
-                DryRunRequest { protocol, params, seed, runs, strategy, faults, disturbance, touch_noise, timeline: !no_timeline, format };
+        Command::DryRun { file, protocol, params, seed, runs, strategy, faults, disturbance, touch_noise, no_timeline, vision, format } => {
+            let request = DryRunRequest {
+                protocol,
+                params,
+                seed,
+                runs,
+                strategy,
+                faults,
+                disturbance,
+                touch_noise,
+                timeline: !no_timeline,
+                rendered: vision == VisionMode::Rendered,
+                format,
+            };
             dry_run(&file, request, style)
         }
+        Command::Calibrate(command) => calibrate(command),
         Command::Fmt { files, check } => fmt(&files, check, style),
         Command::Lsp => crate::lsp::run(),
         Command::Explain { code } => explain(&code),
@@ -187,6 +286,7 @@ struct DryRunRequest {
     disturbance: Option<String>,
     touch_noise: Option<f64>,
     timeline: bool,
+    rendered: bool,
     format: Format,
 }
 
@@ -281,6 +381,24 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
     if request.runs == 0 {
         eprintln!("error: --runs must be at least 1");
         return EXIT_USAGE;
+    }
+    if request.rendered {
+        let base = file.parent().unwrap_or(std::path::Path::new("."));
+        match crate::vision_sim::customizer(&plan.lab, base) {
+            Ok((customize, notes)) => {
+                options.customize = Some(customize);
+                if request.format == Format::Human {
+                    eprintln!("vision: rendered frames read by the OpenCV pipeline");
+                    for note in notes {
+                        eprintln!("  {note}");
+                    }
+                }
+            }
+            Err(message) => {
+                eprintln!("error: {message}");
+                return EXIT_USAGE;
+            }
+        }
     }
     if request.runs == 1 {
         options.interruptible = true;

@@ -245,7 +245,8 @@ fn script_functions_show_their_signature_and_script_errors_their_place() {
     assert!(client.diagnostics(&uri).is_empty(), "the example is clean");
     let doc = json!({ "uri": uri });
     // Hover on the call: its type, and the signature with the function's documentation.
-    let hover = client.request("textDocument/hover", json!({ "textDocument": doc, "position": position_of(&text, "bin_for(item.label)", 2) }));
+    let hover =
+        client.request("textDocument/hover", json!({ "textDocument": doc, "position": position_of(&text, "bin_for(item.label)", 2) }));
     let value = hover["contents"]["value"].as_str().expect("markdown");
     assert!(value.contains("script fn bin_for(label: text) -> text"), "{value}");
     assert!(value.contains("reject bin"), "{value}");

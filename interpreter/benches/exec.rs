@@ -4,8 +4,8 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use labflow_interpreter::dryrun::{dry_run, monte_carlo, DryRunOptions};
-use labflow_interpreter::loader::DiskFileSystem;
 use labflow_interpreter::exec::value::RtValue;
+use labflow_interpreter::loader::DiskFileSystem;
 use labflow_interpreter::plan::{Expr, Plan, PlanValue, Resource, Step, StepKind};
 use labflow_interpreter::script::ScriptRuntime;
 use labflow_interpreter::source::Location;

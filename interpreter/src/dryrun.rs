@@ -17,6 +17,19 @@ pub struct DryRunOptions {
     pub exec: ExecOptions,
     /// Stop the run (and every simulated device) on Ctrl-C.
     pub interruptible: bool,
+    /// Changes the simulated lab's devices before the run, e.g. vision that renders each frame
+    /// and runs the real detection on it instead of the noise model.
+    pub customize: Option<SimCustomizer>,
+}
+
+/// A change to the simulated lab's devices, made once the lab is built and before it runs.
+#[derive(Clone)]
+pub struct SimCustomizer(pub std::sync::Arc<dyn Fn(&mut SimLab) + Send + Sync>);
+
+impl std::fmt::Debug for SimCustomizer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SimCustomizer")
+    }
 }
 
 /// One dry-run: what the executor did and what the simulated world saw.
@@ -49,7 +62,10 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
             return DryRun { seed: options.sim.seed, run, world: SimReport::default(), success: false, warnings: Vec::new() };
         }
     };
-    let sim = SimLab::new(&plan.lab, options.sim.clone());
+    let mut sim = SimLab::new(&plan.lab, options.sim.clone());
+    if let Some(customize) = &options.customize {
+        (customize.0)(&mut sim);
+    }
     let run = runtime.block_on(async {
         let mut exec = options.exec.clone();
         exec.seed = options.sim.seed;

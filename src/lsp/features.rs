@@ -487,6 +487,9 @@ pub fn symbols(server: &Server, params: DocumentSymbolParams) -> Option<Document
     let file = root(checked)?;
     let module = checked.loaded.modules.first()?.ast.as_ref()?;
     let r = |span: Span| text::range(file, span.start as usize, span.end as usize);
+    let param_symbol = |name: &ast::Ident, ty: &ast::TypeExpr, span: Span| {
+        symbol(&name.name, Some(type_text(ty)), SymbolKind::VARIABLE, r(span), r(name.span), Vec::new())
+    };
     let decl_symbol = |d: &ast::Decl| {
         let kind = match d.kind.name.as_str() {
             "station" | "instrument" => SymbolKind::CLASS,
@@ -518,37 +521,11 @@ pub fn symbols(server: &Server, params: DocumentSymbolParams) -> Option<Document
             }
             Item::Decl(d) => out.push(decl_symbol(d)),
             Item::Protocol(p) => {
-                let children = p
-                    .params
-                    .iter()
-                    .map(|param| {
-                        symbol(
-                            &param.name.name,
-                            Some(type_text(&param.ty)),
-                            SymbolKind::VARIABLE,
-                            r(param.span),
-                            r(param.name.span),
-                            Vec::new(),
-                        )
-                    })
-                    .collect();
+                let children = p.params.iter().map(|q| param_symbol(&q.name, &q.ty, q.span)).collect();
                 out.push(symbol(&p.name.name, Some("protocol".to_string()), SymbolKind::FUNCTION, r(p.span), r(p.name.span), children));
             }
             Item::Script(f) => {
-                let children = f
-                    .params
-                    .iter()
-                    .map(|param| {
-                        symbol(
-                            &param.name.name,
-                            Some(type_text(&param.ty)),
-                            SymbolKind::VARIABLE,
-                            r(param.span),
-                            r(param.name.span),
-                            Vec::new(),
-                        )
-                    })
-                    .collect();
+                let children = f.params.iter().map(|q| param_symbol(&q.name, &q.ty, q.span)).collect();
                 let detail = format!("script fn -> {}", type_text(&f.ret));
                 out.push(symbol(&f.name.name, Some(detail), SymbolKind::FUNCTION, r(f.span), r(f.name.span), children));
             }

@@ -34,15 +34,17 @@ pub const QR_PIXELS_PER_MM: f64 = 4.8;
 const IMAGE_WIDTH: f64 = 1920.0;
 const IMAGE_HEIGHT: f64 = 1080.0;
 
-/// The simulated camera's homography for a zone: undistorted pixel → zone frame (mm).
+/// The simulated camera's homography for a zone: undistorted pixel → zone frame (mm). The
+/// camera looks straight down from the observation pose (tool turned 180° about x), so image x
+/// runs along the zone's x and image y against its y.
 pub fn zone_homography(observe_x: f64, observe_y: f64) -> Matrix3<f64> {
     let k = QR_PIXELS_PER_MM;
-    Matrix3::new(0.0, 1.0 / k, observe_x - IMAGE_HEIGHT / 2.0 / k, 1.0 / k, 0.0, observe_y - IMAGE_WIDTH / 2.0 / k, 0.0, 0.0, 1.0)
+    Matrix3::new(1.0 / k, 0.0, observe_x - IMAGE_WIDTH / 2.0 / k, 0.0, -1.0 / k, observe_y + IMAGE_HEIGHT / 2.0 / k, 0.0, 0.0, 1.0)
 }
 
 fn zone_to_pixel(x: f64, y: f64, observe_x: f64, observe_y: f64) -> Point2<f64> {
     let k = QR_PIXELS_PER_MM;
-    Point2::new(IMAGE_WIDTH / 2.0 + (y - observe_y) * k, IMAGE_HEIGHT / 2.0 + (x - observe_x) * k)
+    Point2::new(IMAGE_WIDTH / 2.0 + (x - observe_x) * k, IMAGE_HEIGHT / 2.0 - (y - observe_y) * k)
 }
 
 // --- arm ----------------------------------------------------------------------------------------
@@ -307,32 +309,6 @@ pub struct SimVision {
     pub world: Shared,
 }
 
-impl SimVision {
-    /// Where the camera is in the world now.
-    fn world_from_camera(world: &World, camera: &str) -> Option<Isometry3<f64>> {
-        let model = world.lab.camera(camera)?;
-        if let Some(Frame::ArmTool(arm)) = &model.on {
-            let tool = world.arms.get(arm)?.pose;
-            let mount = model.mount.as_ref().map(|m| m.isometry()).unwrap_or_else(Isometry3::identity);
-            return Some(world.world_from_arm_base(arm) * tool * mount);
-        }
-        if let Some(scanner) = world.lab.scanners.iter().find(|s| s.camera == camera) {
-            let target = world.targets.get(world.scanner_at?)?;
-            let camera_from_tip = scanner.tip.as_ref().map(|t| t.isometry()).unwrap_or_else(Isometry3::identity);
-            // The person holds the scanner tip on the target, camera looking down.
-            let world_from_tip =
-                Isometry3::from_parts(Translation3::from(target.coords), UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0));
-            return Some(world_from_tip * camera_from_tip.inverse());
-        }
-        if let (Some(on), Some(mount)) = (&model.on, &model.mount) {
-            if *on == Frame::World {
-                return Some(mount.isometry());
-            }
-        }
-        None
-    }
-}
-
 #[async_trait]
 impl Vision for SimVision {
     async fn detect_markers(&self, dictionary: &str, size: f64) -> Result<Vec<MarkerDetection>, DriverError> {
@@ -341,7 +317,7 @@ impl Vision for SimVision {
         if world.fault(FaultKind::MarkerNotSeen) {
             return Ok(Vec::new());
         }
-        let Some(world_from_camera) = SimVision::world_from_camera(&world, &self.camera) else { return Ok(Vec::new()) };
+        let Some(world_from_camera) = world.world_from_camera(&self.camera) else { return Ok(Vec::new()) };
         let mut seen: Vec<(u32, Isometry3<f64>, bool)> = Vec::new();
         for station in world.lab.stations.clone() {
             let Some(marker) = &station.marker else { continue };

@@ -10,7 +10,7 @@ pub mod devices;
 pub mod world;
 
 pub use config::{Fault, FaultKind, FaultWhen, SimConfig};
-pub use world::{Pick, Placement, SimReport, Sorted};
+pub use world::{Pick, Placement, SimReport, Sorted, Sticker, StickerKind, QR_STICKER_MM};
 
 use crate::devices::Devices;
 use crate::limiter::Limits;
@@ -64,6 +64,11 @@ impl SimLab {
             devices.triggers.insert(button.name.clone(), Arc::new(SimButton { world: world.clone() }));
         }
         SimLab { devices, world, step_started }
+    }
+
+    /// Every sticker `camera` could image now, in its optical frame (see [`world::World::view`]).
+    pub fn view(world: &Shared, camera: &str) -> Vec<Sticker> {
+        world.lock().unwrap_or_else(|p| p.into_inner()).view(camera)
     }
 
     /// What happened in the world: placements, picks, sorted parts, faults.

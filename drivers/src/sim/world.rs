@@ -3,7 +3,7 @@
 
 use super::config::{FaultKind, FaultWhen, SimConfig};
 use crate::geometry::touch::TouchLayout;
-use crate::model::{Lab, Station};
+use crate::model::{Frame, Lab, Station};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -31,6 +31,24 @@ pub struct Pick {
     /// Distance from the object's true position, mm.
     pub error: f64,
     pub held: bool,
+}
+
+/// The side of a QR sticker, mm.
+pub const QR_STICKER_MM: f64 = 20.0;
+
+/// Something a camera can image, and where it is in the camera's optical frame (mm).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sticker {
+    pub kind: StickerKind,
+    pub camera_from_sticker: Isometry3<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum StickerKind {
+    /// A fiducial marker of a dictionary (`4x4_50`, `apriltag_36h11`), side in mm.
+    Marker { dictionary: String, id: u32, size: f64 },
+    /// A QR sticker with its text, side in mm.
+    Qr { text: String, size: f64 },
 }
 
 /// The bin for parts whose label no other bin names.
@@ -234,6 +252,82 @@ impl World {
         self.base_error = planar(&mut self.rng, mm, deg);
     }
 
+    /// Where a camera truly is in the world now (its optical frame: z forward).
+    pub fn world_from_camera(&self, camera: &str) -> Option<Isometry3<f64>> {
+        let model = self.lab.camera(camera)?;
+        if let Some(Frame::ArmTool(arm)) = &model.on {
+            let tool = self.arms.get(arm)?.pose;
+            let mount = model.mount.as_ref().map(|m| m.isometry()).unwrap_or_else(Isometry3::identity);
+            return Some(self.world_from_arm_base(arm) * tool * mount);
+        }
+        if let Some(scanner) = self.lab.scanners.iter().find(|s| s.camera == camera) {
+            let target = self.targets.get(self.scanner_at?)?;
+            let camera_from_tip = scanner.tip.as_ref().map(|t| t.isometry()).unwrap_or_else(Isometry3::identity);
+            // The person holds the scanner tip on the target, camera looking down.
+            let world_from_tip =
+                Isometry3::from_parts(Translation3::from(target.coords), UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0));
+            return Some(world_from_tip * camera_from_tip.inverse());
+        }
+        if let (Some(on), Some(mount)) = (&model.on, &model.mount) {
+            if *on == Frame::World {
+                return Some(mount.isometry());
+            }
+        }
+        None
+    }
+
+    /// Where a frame of the cell truly is in the world, for the frames zones are declared in.
+    pub fn world_from_frame(&self, frame: &Frame) -> Option<Isometry3<f64>> {
+        match frame {
+            Frame::World => Some(Isometry3::identity()),
+            Frame::ArmBase(arm) => Some(self.world_from_arm_base(arm)),
+            Frame::Inst(station) => self.world_from_inst(station),
+            Frame::Marker(station) => self.world_from_marker(station),
+            _ => None,
+        }
+    }
+
+    /// Every sticker a camera could image now, in its optical frame: the stations' fiducial
+    /// markers, the landmark markers and the QR stickers on the zones. Each sticker's frame has
+    /// its origin at the sticker's centre, x to the right and y up as printed, z out of its face.
+    /// Whether a sticker is in view, and how it looks, is the renderer's to say.
+    pub fn view(&self, camera: &str) -> Vec<Sticker> {
+        let Some(world_from_camera) = self.world_from_camera(camera) else { return Vec::new() };
+        let camera_from_world = world_from_camera.inverse();
+        let mut out = Vec::new();
+        for station in &self.lab.stations {
+            let (Some(marker), Some(world_from_marker)) = (&station.marker, self.world_from_marker(&station.name)) else { continue };
+            out.push(Sticker {
+                kind: StickerKind::Marker { dictionary: marker.dict.clone(), id: marker.id, size: marker.size },
+                camera_from_sticker: camera_from_world * world_from_marker,
+            });
+        }
+        for set in &self.lab.markers {
+            for (id, _) in &set.markers {
+                let Some(world_from_marker) = self.world_from_landmark(&set.name, *id) else { continue };
+                out.push(Sticker {
+                    kind: StickerKind::Marker { dictionary: set.dict.clone(), id: *id, size: set.size },
+                    camera_from_sticker: camera_from_world * world_from_marker,
+                });
+            }
+        }
+        for zone in &self.lab.zones {
+            let Some(world_from_zone) = self.world_from_frame(&zone.frame) else { continue };
+            for part in self.parts.get(&zone.name).into_iter().flatten() {
+                // Face up on the part's top, where the vacuum cup picks it, turned by its angle.
+                let zone_from_sticker = Isometry3::from_parts(
+                    Translation3::new(part.x, part.y, zone.pick_z),
+                    UnitQuaternion::from_euler_angles(0.0, 0.0, part.angle),
+                );
+                out.push(Sticker {
+                    kind: StickerKind::Qr { text: part.label.clone(), size: QR_STICKER_MM },
+                    camera_from_sticker: camera_from_world * world_from_zone * zone_from_sticker,
+                });
+            }
+        }
+        out
+    }
+
     /// Where a landmark of a marker set truly is.
     pub fn world_from_landmark(&self, set: &str, id: u32) -> Option<Isometry3<f64>> {
         let declared = self.lab.marker_set(set)?.markers.iter().find(|(i, _)| *i == id)?.1.isometry();
@@ -304,9 +398,10 @@ impl World {
             let mut attempts = 0;
             while parts.len() < self.config.qr_items && attempts < 10_000 {
                 attempts += 1;
-                // Within the camera's view from the observation pose (about 225 × 400 mm).
-                let x = cx + self.uniform(90.0);
-                let y = cy + self.uniform(170.0);
+                // Within the camera's view from the observation pose (about 400 × 225 mm, the
+                // image's long side along the zone's x).
+                let x = cx + self.uniform(150.0);
+                let y = cy + self.uniform(90.0);
                 // Stickers are 20 mm; keep parts apart so that each can be picked alone.
                 if parts.iter().any(|p| (p.x - x).hypot(p.y - y) < 35.0) {
                     continue;

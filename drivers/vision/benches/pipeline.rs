@@ -110,6 +110,34 @@ fn bench(c: &mut Criterion) {
     let fast = VisionPipeline::new(camera(), QrOptions { opencv_detector_fallback: false, wechat_fallback: false, ..QrOptions::default() })
         .expect("pipeline");
     group.bench_function("qr on an empty frame (no fallbacks)", |b| b.iter(|| fast.qr(black_box(&empty)).expect("qr")));
+    // The QR-sorting table as the simulator's eye-in-hand camera sees it: 28 stickers 20 mm wide
+    // in rows 40 mm apart, 178 mm away, through a wide lens (f = 864 px), so a module is under
+    // 4 px and neighbouring stickers' finders line up.
+    let mut table_camera = CameraModel::pinhole(1920, 1080, 864.0, 864.0, 960.0, 540.0);
+    table_camera.k1 = -0.05;
+    table_camera.k2 = 0.01;
+    let table = Scene {
+        items: (0..28)
+            .map(|n| SceneItem {
+                camera_from_item: facing(
+                    f64::from(n % 7) * 40.0 - 120.0,
+                    f64::from(n / 7) * 40.0 - 60.0,
+                    178.0,
+                    0.0,
+                    0.0,
+                    f64::from(n * 23),
+                ),
+                kind: ItemKind::Qr { text: format!("item-{n:02}"), size_mm: 20.0 },
+            })
+            .collect(),
+    };
+    let options = RenderOptions { noise_sigma: 1.5, blur_sigma: 0.6, seed: 1, ..RenderOptions::default() };
+    let table_frame = Renderer::new(&table_camera).expect("camera model").render(&table, &options).expect("render");
+    let table_pipeline = VisionPipeline::new(table_camera, QrOptions::default()).expect("pipeline");
+    assert_eq!(table_pipeline.qr(&table_frame).expect("qr").len(), 28);
+    group.bench_function("qr detect + decode (28 stickers of 20 mm, f 864 px)", |b| {
+        b.iter(|| table_pipeline.qr(black_box(&table_frame)).expect("qr"))
+    });
     let renderer = Renderer::new(&camera()).expect("camera model");
     let scene = marker_scene();
     group.bench_function("render (4 markers, noise, blur)", |b| {

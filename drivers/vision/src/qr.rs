@@ -313,9 +313,14 @@ fn probe_opencv_decoder() -> opencv::Result<bool> {
     imgproc::resize(&code, &mut big, Size::new(side, side), 0.0, 0.0, imgproc::INTER_NEAREST)?;
     let mut framed = Mat::default();
     core::copy_make_border(&big, &mut framed, 64, 64, 64, 64, core::BORDER_CONSTANT, Scalar::all(255.0))?;
+    // Without quirc, OpenCV's first decode prints a notice on standard output, where it would
+    // corrupt a JSON report; a build that has quirc says so in its build information, so the
+    // probe only runs on those.
+    if !core::get_build_information()?.to_ascii_lowercase().contains("quirc") {
+        return Ok(false);
+    }
     let mut detector = QRCodeDetector::default()?;
-    let text = detector.detect_and_decode_def(&framed)?;
-    Ok(text == b"labflow")
+    Ok(detector.detect_and_decode_def(&framed)? == b"labflow")
 }
 
 /// The area of a quadrilateral (shoelace formula).
@@ -370,6 +375,8 @@ fn quads_from_mat(points: &Mat) -> Result<Vec<[Point2<f64>; 4]>, VisionError> {
 struct Finder {
     /// The outer contour's corners in contour order.
     quad: [Point2<f64>; 4],
+    /// The same corners refined to sub-pixel accuracy (distorted pixels).
+    corners: [Point2<f64>; 4],
     centre: Point2<f64>,
     /// Side length, px (seven modules).
     side: f64,
@@ -381,11 +388,33 @@ type Located = ([Point2<f64>; 4], u32);
 /// Finds the corners of every QR code whose three finder patterns are visible, with its size in
 /// modules, and how many finder patterns the frame shows (evidence of codes even when none
 /// could be assembled).
+///
+/// Three finders that look like a code's (similar sizes, an L of similar arms) are not enough
+/// where codes are many: on a table of stickers in rows, the top-left finders of three stickers
+/// form as good an L as any code's own, and taking the best-shaped triples first paired finders of
+/// different stickers (measured: 1 of 28 stickers 20 mm wide at 178 mm located correctly, 26
+/// located across neighbours and then not decoded, at 100 to 200 ms of failing decoder work
+/// each). So each candidate is checked against the code it implies: its timing patterns (the
+/// alternating modules between the finders) must be where its geometry puts them. Candidates are
+/// tried from the most compact, which is a sticker's own triple unless stickers overlap, and each
+/// finder joins at most one code.
 fn locate(grey: &Mat, camera: Option<&CameraModel>) -> Result<(Vec<Located>, usize), VisionError> {
-    let finders = find_finders(grey)?;
+    let mut finders = find_finders(grey)?;
+    let pixels = Pixels::new(grey)?;
+    for f in &mut finders {
+        let module = f.side / 7.0;
+        let corners = refine_corners(grey, &f.quad, module)?;
+        f.corners = refine_by_edges(&pixels, &corners, module).unwrap_or(corners);
+    }
+    let mut used = vec![false; finders.len()];
     let mut quads = Vec::new();
-    for [tl, tr, bl] in group_finders(&finders) {
-        if let Some(found) = code_corners(grey, camera, &finders[tl], &finders[tr], &finders[bl])? {
+    for triple in candidate_triples(&finders) {
+        if triple.iter().any(|&f| used[f]) {
+            continue;
+        }
+        let [tl, tr, bl] = triple;
+        if let Some(found) = code_corners(&pixels, camera, &finders[tl], &finders[tr], &finders[bl]) {
+            triple.iter().for_each(|&f| used[f] = true);
             quads.push(found);
         }
     }
@@ -448,7 +477,7 @@ fn find_finders(grey: &Mat) -> Result<Vec<Finder>, VisionError> {
         }
         let Some(quad) = square_of(&outer)? else { continue };
         let centre = Point2::from(quad.iter().fold(Vector2::zeros(), |acc, p| acc + p.coords) / 4.0);
-        finders.push(Finder { quad, centre, side: area_outer.sqrt() });
+        finders.push(Finder { quad, corners: quad, centre, side: area_outer.sqrt() });
     }
     Ok(finders)
 }
@@ -467,10 +496,10 @@ fn square_of(contour: &Vector<core::Point>) -> Result<Option<[Point2<f64>; 4]>, 
     Ok(None)
 }
 
-/// Triples of finders (top-left, top-right, bottom-left) that form codes: similar sizes, the two
-/// arms from the top-left one of similar length and roughly perpendicular. Each finder joins at
-/// most one code, best-shaped triples first.
-fn group_finders(finders: &[Finder]) -> Vec<[usize; 3]> {
+/// Triples of finders (top-left, top-right, bottom-left) that may form codes: similar sizes, the
+/// two arms from the top-left one of similar length and roughly perpendicular. Sorted by size
+/// (arm length over finder size), smallest first.
+fn candidate_triples(finders: &[Finder]) -> Vec<[usize; 3]> {
     let mut candidates: Vec<(f64, [usize; 3])> = Vec::new();
     for (i, a) in finders.iter().enumerate() {
         for (j, b) in finders.iter().enumerate() {
@@ -502,43 +531,146 @@ fn group_finders(finders: &[Finder]) -> Vec<[usize; 3]> {
                 // bottom-left one, which makes this cross product positive.
                 let cross = u.x * v.y - u.y * v.x;
                 let triple = if cross > 0.0 { [i, j, k] } else { [i, k, j] };
-                candidates.push((length_mismatch + cos.abs(), triple));
+                candidates.push(((lu + lv) / side, triple));
             }
         }
     }
     candidates.sort_by(|x, y| x.0.total_cmp(&y.0));
-    let mut used = vec![false; finders.len()];
-    let mut out = Vec::new();
-    for (_, t) in candidates {
-        if t.iter().all(|&f| !used[f]) {
-            t.iter().for_each(|&f| used[f] = true);
-            out.push(t);
-        }
-    }
-    out
+    candidates.into_iter().map(|(_, t)| t).collect()
 }
 
-/// The code's outer corners from its three finders. The twelve finder corners, refined to
-/// sub-pixel accuracy, sit at known module coordinates once the code's size is known, so a
-/// homography fitted to them gives all four outer corners; the fourth (bottom-right) corner is
-/// an extrapolation across the code, which twelve points make far steadier than the two edges
-/// nearest to it. If the fit fails, the fourth corner is where the outer edges of the top-right
-/// and bottom-left finders meet (straight lines stay straight under perspective).
-fn code_corners(grey: &Mat, camera: Option<&CameraModel>, tl: &Finder, tr: &Finder, bl: &Finder) -> Result<Option<Located>, VisionError> {
+/// The grey levels of a frame, for sampling modules at sub-pixel positions.
+struct Pixels<'a> {
+    data: &'a [u8],
+    width: usize,
+    height: usize,
+}
+
+impl<'a> Pixels<'a> {
+    fn new(grey: &'a Mat) -> Result<Self, VisionError> {
+        let data = grey.data_bytes().map_err(VisionError::cv("reading the frame"))?;
+        let (width, height) = (grey.cols() as usize, grey.rows() as usize);
+        if data.len() != width * height {
+            return Err(VisionError::BadImage("expected a continuous 8-bit grey frame".to_string()));
+        }
+        Ok(Pixels { data, width, height })
+    }
+
+    /// Bilinear interpolation; `None` outside the frame.
+    fn at(&self, p: &Point2<f64>) -> Option<f64> {
+        let (max_x, max_y) = ((self.width - 1) as f64, (self.height - 1) as f64);
+        if !(p.x >= 0.0 && p.y >= 0.0 && p.x <= max_x && p.y <= max_y) {
+            return None;
+        }
+        let (x0, y0) = (p.x.floor() as usize, p.y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = (p.x - x0 as f64, p.y - y0 as f64);
+        let v = |x: usize, y: usize| f64::from(self.data[y * self.width + x]);
+        let top = v(x0, y0) * (1.0 - fx) + v(x1, y0) * fx;
+        let bottom = v(x0, y1) * (1.0 - fx) + v(x1, y1) * fx;
+        Some(top * (1.0 - fy) + bottom * fy)
+    }
+}
+
+/// Where a code's module coordinates (x across, y down, the outer corner of the top-left finder
+/// at the origin, `modules` wide) are in the image: a homography onto undistorted pixels when the
+/// camera is known, then the lens distortion.
+struct CodeGrid<'a> {
+    homography: Homography,
+    camera: Option<&'a CameraModel>,
+    modules: u32,
+}
+
+impl CodeGrid<'_> {
+    fn to_image(&self, x: f64, y: f64) -> Option<Point2<f64>> {
+        let p = self.homography.apply(&Point2::new(x, y)).ok()?;
+        Some(match self.camera {
+            Some(c) => c.distort_pixel(&p),
+            None => p,
+        })
+    }
+
+    /// The code's outer corners: top-left, top-right, bottom-right, bottom-left.
+    fn corners(&self) -> Option<[Point2<f64>; 4]> {
+        let n = f64::from(self.modules);
+        let quad = [self.to_image(0.0, 0.0)?, self.to_image(n, 0.0)?, self.to_image(n, n)?, self.to_image(0.0, n)?];
+        (quad_area(&quad) > 0.0).then_some(quad)
+    }
+
+    /// The mean grey level over the middle of module (col, row).
+    fn module(&self, pixels: &Pixels, col: f64, row: f64) -> Option<f64> {
+        let (x, y) = (col + 0.5, row + 0.5);
+        let mut sum = 0.0;
+        for (dx, dy) in [(0.0, 0.0), (-0.25, 0.0), (0.25, 0.0), (0.0, -0.25), (0.0, 0.25)] {
+            sum += pixels.at(&self.to_image(x + dx, y + dy)?)?;
+        }
+        Some(sum / 5.0)
+    }
+
+    /// Whether the image shows a code on this grid: the dark and light rings of the three finders
+    /// set the threshold, and the two timing patterns (row and column 6, alternating from dark
+    /// at module 8) and the dark module beside the bottom-left finder must read as the standard
+    /// lays them out, but for one module in eight. Finders of different codes grouped into one
+    /// put these samples on the stickers' data, quiet zones and the table between them.
+    fn shows_code(&self, pixels: &Pixels) -> bool {
+        self.check_timing(pixels).unwrap_or(false)
+    }
+
+    fn check_timing(&self, pixels: &Pixels) -> Option<bool> {
+        let n = f64::from(self.modules);
+        let (mut dark, mut light) = (0.0, 0.0);
+        for (x0, y0) in [(0.0, 0.0), (n - 7.0, 0.0), (0.0, n - 7.0)] {
+            for (c, r) in [(0.0, 3.0), (6.0, 3.0), (3.0, 0.0), (3.0, 6.0), (3.0, 3.0)] {
+                dark += self.module(pixels, x0 + c, y0 + r)? / 15.0;
+            }
+            for (c, r) in [(1.0, 3.0), (5.0, 3.0), (3.0, 1.0), (3.0, 5.0)] {
+                light += self.module(pixels, x0 + c, y0 + r)? / 12.0;
+            }
+        }
+        // The finder contours were found with a threshold offset of 10 grey levels.
+        if light - dark < 10.0 {
+            return Some(false);
+        }
+        let threshold = (dark + light) / 2.0;
+        let mut expected = vec![(8.0, n - 8.0, true)];
+        for i in 8..self.modules - 8 {
+            let is_dark = i % 2 == 0;
+            expected.push((f64::from(i), 6.0, is_dark));
+            expected.push((6.0, f64::from(i), is_dark));
+        }
+        let mut wrong = 0;
+        for &(c, r, is_dark) in &expected {
+            if (self.module(pixels, c, r)? < threshold) != is_dark {
+                wrong += 1;
+            }
+        }
+        Some(wrong * 8 <= expected.len())
+    }
+}
+
+/// The code's outer corners from its three finders, if the image shows a code there. The twelve
+/// finder corners, refined to sub-pixel accuracy, sit at known module coordinates once the code's
+/// size is known, so a homography fitted to them gives all four outer corners; the fourth
+/// (bottom-right) corner is an extrapolation across the code, which twelve points make far
+/// steadier than the two edges nearest to it. If the fit fails, the fourth corner is where the
+/// outer edges of the top-right and bottom-left finders meet (straight lines stay straight under
+/// perspective), and the size is the version nearest to the finders' spacing whose timing
+/// patterns are found.
+fn code_corners(pixels: &Pixels, camera: Option<&CameraModel>, tl: &Finder, tr: &Finder, bl: &Finder) -> Option<Located> {
     let module = (tl.side + tr.side + bl.side) / 21.0;
-    let q_tl = refine_corners(grey, &tl.quad, module)?;
-    let q_tr = refine_corners(grey, &tr.quad, module)?;
-    let q_bl = refine_corners(grey, &bl.quad, module)?;
+    let (q_tl, q_tr, q_bl) = (&tl.corners, &tr.corners, &bl.corners);
     let right = tr.centre - tl.centre;
     let down = bl.centre - tl.centre;
-    if let Some(found) = fitted_corners(camera, [(&q_tl, tl), (&q_tr, tr), (&q_bl, bl)], &right, &down) {
-        return Ok(Some(found));
+    if let Some(grid) = fitted_grid(camera, [tl, tr, bl], &right, &down) {
+        // The fit is good to a quarter module, so a grid that does not show the timing patterns
+        // is not a code's.
+        return if grid.shows_code(pixels) { Some((grid.corners()?, grid.modules)) } else { None };
     }
     let centre = Point2::from((tr.centre.coords + bl.centre.coords) / 2.0);
     let outer = |quad: &[Point2<f64>; 4]| -> usize {
         (0..4).max_by(|&a, &b| (quad[a] - centre).norm().total_cmp(&(quad[b] - centre).norm())).unwrap_or(0)
     };
-    let (o_tl, o_tr, o_bl) = (outer(&q_tl), outer(&q_tr), outer(&q_bl));
+    let (o_tl, o_tr, o_bl) = (outer(q_tl), outer(q_tr), outer(q_bl));
     // Of the outer corner's two neighbours, the one along the code's edge.
     let along = |quad: &[Point2<f64>; 4], o: usize, dir: &Vector2<f64>| -> Point2<f64> {
         let (n1, n2) = (quad[(o + 1) % 4], quad[(o + 3) % 4]);
@@ -549,8 +681,8 @@ fn code_corners(grey: &Mat, camera: Option<&CameraModel>, tl: &Finder, tr: &Find
             n2
         }
     };
-    let tr_edge = along(&q_tr, o_tr, &down);
-    let bl_edge = along(&q_bl, o_bl, &right);
+    let tr_edge = along(q_tr, o_tr, &down);
+    let bl_edge = along(q_bl, o_bl, &right);
     let (p_tl, p_tr, p_bl) = (q_tl[o_tl], q_tr[o_tr], q_bl[o_bl]);
     let parallelogram = Point2::from(p_tr.coords + p_bl.coords - p_tl.coords);
     let br = match intersect(&p_tr, &tr_edge, &p_bl, &bl_edge) {
@@ -560,20 +692,43 @@ fn code_corners(grey: &Mat, camera: Option<&CameraModel>, tl: &Finder, tr: &Find
         _ => parallelogram,
     };
     let quad = [p_tl, p_tr, br, p_bl];
-    // The module count only sizes the decoder's image; estimate it from the finder size.
-    let modules = (((p_tr - p_tl).norm() / module - 17.0) / 4.0).round().clamp(1.0, 40.0) as u32 * 4 + 17;
-    Ok((quad_area(&quad) > 0.0).then_some((quad, modules)))
+    if quad_area(&quad) <= 0.0 {
+        return None;
+    }
+    let undistorted = match camera {
+        Some(c) => [
+            c.undistort_pixel(&quad[0]).ok()?,
+            c.undistort_pixel(&quad[1]).ok()?,
+            c.undistort_pixel(&quad[2]).ok()?,
+            c.undistort_pixel(&quad[3]).ok()?,
+        ],
+        None => quad,
+    };
+    // The version from the finder size, then its neighbours.
+    let estimate = (((p_tr - p_tl).norm() / module - 17.0) / 4.0).round().clamp(1.0, 40.0) as u32;
+    for version in [estimate, estimate - 1, estimate + 1] {
+        if !(1..=40).contains(&version) {
+            continue;
+        }
+        let n = 17 + 4 * version;
+        let nf = f64::from(n);
+        let corners = [Point2::new(0.0, 0.0), Point2::new(nf, 0.0), Point2::new(nf, nf), Point2::new(0.0, nf)];
+        let Ok(homography) = Homography::from_pairs(&pairs(&undistorted, &corners)) else { continue };
+        if (CodeGrid { homography, camera, modules: n }).shows_code(pixels) {
+            return Some((quad, n));
+        }
+    }
+    None
 }
 
-/// The outer corners from a homography between module coordinates and the image, fitted to the
-/// twelve finder corners (in undistorted pixels when the camera is known), with the module count;
-/// `None` when the corners cannot be labelled or the fit is poor.
-fn fitted_corners(
-    camera: Option<&CameraModel>,
-    finders: [(&[Point2<f64>; 4], &Finder); 3],
+/// The module grid from a homography fitted to the twelve finder corners (in undistorted pixels
+/// when the camera is known); `None` when the corners cannot be labelled or the fit is poor.
+fn fitted_grid<'a>(
+    camera: Option<&'a CameraModel>,
+    finders: [&Finder; 3],
     right: &Vector2<f64>,
     down: &Vector2<f64>,
-) -> Option<Located> {
+) -> Option<CodeGrid<'a>> {
     // Which corner of its finder each vertex is, from its offset in the code's own axes.
     let basis = nalgebra::Matrix2::from_columns(&[*right, *down]).try_inverse()?;
     let undistort = |p: &Point2<f64>| -> Option<Point2<f64>> {
@@ -582,9 +737,9 @@ fn fitted_corners(
             None => Some(*p),
         }
     };
-    let label = |quad: &[Point2<f64>; 4], f: &Finder| -> Option<[Point2<f64>; 4]> {
+    let label = |f: &Finder| -> Option<[Point2<f64>; 4]> {
         let mut slots: [Option<Point2<f64>>; 4] = [None; 4];
-        for p in quad {
+        for p in &f.corners {
             let ab = basis * (p - f.centre);
             let slot = match (ab.x > 0.0, ab.y > 0.0) {
                 (false, false) => 0,
@@ -598,8 +753,8 @@ fn fitted_corners(
         }
         Some([slots[0]?, slots[1]?, slots[2]?, slots[3]?])
     };
-    let [(q_tl, f_tl), (q_tr, f_tr), (q_bl, f_bl)] = finders;
-    let (tl, tr, bl) = (label(q_tl, f_tl)?, label(q_tr, f_tr)?, label(q_bl, f_bl)?);
+    let [f_tl, f_tr, f_bl] = finders;
+    let (tl, tr, bl) = (label(f_tl)?, label(f_tr)?, label(f_bl)?);
     let square =
         |x0: f64, y0: f64| [Point2::new(x0, y0), Point2::new(x0 + 7.0, y0), Point2::new(x0 + 7.0, y0 + 7.0), Point2::new(x0, y0 + 7.0)];
     // The code's size from where the other finders' centres fall in the top-left finder's module
@@ -615,23 +770,15 @@ fn fitted_corners(
     let mut all = pairs(&tl, &square(0.0, 0.0));
     all.extend(pairs(&tr, &square(n - 7.0, 0.0)));
     all.extend(pairs(&bl, &square(0.0, n - 7.0)));
-    let h = Homography::from_pairs(&all).ok()?;
+    let homography = Homography::from_pairs(&all).ok()?;
     // Corners off by more than a quarter module mean a wrong size or a mislabelled corner.
-    let worst = h.residuals(&all).ok()?.into_iter().fold(0.0, f64::max);
+    let worst = homography.residuals(&all).ok()?.into_iter().fold(0.0, f64::max);
     let module_px = (tr[1] - tl[0]).norm() / n;
     if worst > 0.25 * module_px.max(1.0) {
         return None;
     }
-    let corner = |x: f64, y: f64| -> Option<Point2<f64>> {
-        let p = h.apply(&Point2::new(x, y)).ok()?;
-        Some(match camera {
-            Some(c) => c.distort_pixel(&p),
-            None => p,
-        })
-    };
-    let quad = [corner(0.0, 0.0)?, corner(n, 0.0)?, corner(n, n)?, corner(0.0, n)?];
     // The version is between 1 and 40, so the count is exact.
-    (quad_area(&quad) > 0.0).then_some((quad, n as u32))
+    Some(CodeGrid { homography, camera, modules: n as u32 })
 }
 
 /// Module coordinates paired with image points, as the homography fit takes them (its "pixel"
@@ -666,6 +813,96 @@ fn refine_corners(grey: &Mat, quad: &[Point2<f64>; 4], module: f64) -> Result<[P
         }
     }
     Ok(out)
+}
+
+/// Moves a finder's corners onto the intersections of its four outer edges, each located to
+/// sub-pixel accuracy along its length. A corner estimate from the gradients around the corner
+/// (`cornerSubPix`) lands inside a convex corner, where blur rounds it off: measured 0.1 to 0.2 px
+/// per finder corner at 4.6 px per module, which the fit across the code turned into outer
+/// corners 0.25 to 0.3 px inside the code on average and up to 0.7 px. A straight edge keeps its
+/// place under any symmetric blur, so the edges are measured away from the corners: across each
+/// edge, between the dark ring's middle and the light module's beside it, the profile's area
+/// above the dark level puts the edge where a step with the same area would be. `None` when an
+/// edge has too little contrast or too few points, or the corners move by more than half a
+/// module, which the caller takes as keeping the corners it had.
+fn refine_by_edges(pixels: &Pixels, corners: &[Point2<f64>; 4], module: f64) -> Option<[Point2<f64>; 4]> {
+    let centre = centroid(corners);
+    let half = 0.5 * module;
+    // Steps of about a quarter pixel across the edge.
+    let steps = ((2.0 * half / 0.25).ceil() as usize).clamp(4, 64);
+    let ds = 2.0 * half / steps as f64;
+    let mut lines = Vec::with_capacity(4);
+    for i in 0..4 {
+        let (a, b) = (corners[i], corners[(i + 1) % 4]);
+        let length = (b - a).norm();
+        if length < 4.0 {
+            return None;
+        }
+        let along = (b - a) / length;
+        let mut normal = Vector2::new(-along.y, along.x);
+        if normal.dot(&(a - centre)) < 0.0 {
+            normal = -normal;
+        }
+        // Away from the corners, where the neighbouring edges' blur does not reach.
+        let count = ((0.6 * length / 1.5).round() as usize).clamp(3, 24);
+        let mut points = Vec::with_capacity(count);
+        for k in 0..count {
+            let t = 0.2 + 0.6 * (k as f64 + 0.5) / count as f64;
+            let base = a + (b - a) * t;
+            let at = |s: f64| pixels.at(&(base + normal * s));
+            let dark = (at(-half)? + at(-0.8 * half)?) / 2.0;
+            let light = (at(half)? + at(0.8 * half)?) / 2.0;
+            if light - dark < 10.0 {
+                continue;
+            }
+            let mut above = 0.0;
+            for j in 0..steps {
+                let s = -half + (j as f64 + 0.5) * ds;
+                above += ((at(s)? - dark) / (light - dark)).clamp(0.0, 1.0) * ds;
+            }
+            points.push(base + normal * (half - above));
+        }
+        lines.push(fit_line(&points)?);
+    }
+    let mut out = *corners;
+    for (i, corner) in out.iter_mut().enumerate() {
+        // Corner i is where edge i - 1 (ending there) meets edge i (starting there).
+        let ((p, d), (q, e)) = (lines[(i + 3) % 4], lines[i]);
+        let moved = intersect(&p, &(p + d), &q, &(q + e))?;
+        if (moved - *corner).norm() > half {
+            return None;
+        }
+        *corner = moved;
+    }
+    Some(out)
+}
+
+/// The total-least-squares line through points (a point on it and its direction), after dropping
+/// points far off a first fit; `None` for fewer than three points.
+fn fit_line(points: &[Point2<f64>]) -> Option<(Point2<f64>, Vector2<f64>)> {
+    let fit = |points: &[&Point2<f64>]| -> Option<(Point2<f64>, Vector2<f64>)> {
+        if points.len() < 3 {
+            return None;
+        }
+        let n = points.len() as f64;
+        let mean = Point2::from(points.iter().fold(Vector2::zeros(), |acc, p| acc + p.coords) / n);
+        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+        for p in points {
+            let d = *p - mean;
+            sxx += d.x * d.x;
+            sxy += d.x * d.y;
+            syy += d.y * d.y;
+        }
+        // The direction of largest spread: the principal axis of the 2 × 2 scatter matrix.
+        let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        Some((mean, Vector2::new(angle.cos(), angle.sin())))
+    };
+    let all: Vec<&Point2<f64>> = points.iter().collect();
+    let (p, d) = fit(&all)?;
+    let off = |q: &Point2<f64>| ((q - p).x * d.y - (q - p).y * d.x).abs();
+    let rms = (all.iter().map(|q| off(q).powi(2)).sum::<f64>() / all.len() as f64).sqrt();
+    let kept: Vec<&Point2<f64>> = all.iter().copied().filter(|q| off(q) <= (3.0 * rms).max(0.3)).collect();
+    fit(&kept)
 }
 
 /// Where the line through a and b meets the line through c and d.

@@ -151,3 +151,39 @@ fn bad_input_is_a_typed_error() {
     assert!(matches!(pipeline.qr_scan(&small), Err(VisionError::BadImage(_))));
     assert!(matches!(pipeline.qr(&small), Err(DriverError::Unreachable { .. })));
 }
+
+/// The QR-sorting scene: 28 stickers 20 mm wide in rows 40 mm apart, 178 mm below a wide-angle
+/// eye-in-hand camera (f = 864 px at 1920 × 1080, so a module is under 4 px). Here the top-left
+/// finders of three neighbouring stickers form as good an L as a code's own three, so a reader
+/// that pairs finders by shape alone assembles codes across stickers and decodes few of them.
+/// Every sticker must be read, at its own place, whether the rows are aligned or each sticker is
+/// turned differently.
+#[test]
+fn a_table_of_small_stickers_in_rows_is_read_sticker_by_sticker() {
+    let mut camera = labflow_vision::CameraModel::pinhole(1920, 1080, 864.0, 864.0, 960.0, 540.0);
+    camera.k1 = -0.05;
+    camera.k2 = 0.01;
+    for turn in [0.0, 1.0] {
+        let mut stickers = Vec::new();
+        for i in 0..7 {
+            for j in 0..4 {
+                let (x, y) = ((i as f64 - 3.0) * 40.0, (j as f64 - 1.5) * 40.0);
+                let yaw = turn * f64::from(i * 17 + j * 31);
+                stickers.push((format!("item-{i}{j}"), common::facing(x, y, 178.0, 0.0, 0.0, yaw), 20.0));
+            }
+        }
+        let options = RenderOptions { noise_sigma: 1.5, blur_sigma: 0.6, seed: 3, ..RenderOptions::default() };
+        let frame = Renderer::new(&camera).unwrap().render(&scene(&stickers), &options).unwrap();
+        let mut reader = QrReader::new(QrOptions::default()).unwrap().with_camera(camera).unwrap();
+        let scan = reader.read(&frame).unwrap();
+        assert!(scan.unreadable.is_empty() && scan.unlocated.is_empty(), "turn {turn}: {scan:?}");
+        assert_eq!(scan.codes.len(), stickers.len(), "turn {turn}: {scan:?}");
+        for (text, pose, size) in &stickers {
+            let code = scan.codes.iter().find(|c| &c.text == text).unwrap_or_else(|| panic!("`{text}` was not read"));
+            let truth = true_corners(&camera, pose, *size);
+            for (found, expected) in code.corners.iter().zip(&truth) {
+                assert!((found - expected).norm() < 1.0, "`{text}`: corner {found:?} is not at {expected:?}");
+            }
+        }
+    }
+}

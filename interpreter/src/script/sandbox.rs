@@ -301,4 +301,3 @@ fn offset(p: &ScriptPose, xyz: [Quantity; 3], rpy: Option<[Quantity; 3]>) -> Fal
     let [r, pi, w] = angles(rpy)?;
     Ok(ScriptPose { pose: crate::exec::value::apply_offset(&p.pose, &[x, y, z, r, pi, w], 1.0), frame: p.frame.clone() })
 }
-

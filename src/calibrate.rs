@@ -1,0 +1,210 @@
+//! `labflow calibrate camera | homography | hand-eye`: the calibrations a cell needs, from the
+//! data an operator collects, written to the files the lab declaration names.
+
+use labflow_vision::calibrate::{calibrate_files, CalibrationOptions, ChessboardSpec};
+use labflow_vision::handeye::{calibrate_eye_in_hand, HandEyeMethod, HandEyeSample};
+use labflow_vision::sorting::read_point_pairs_csv;
+use labflow_vision::{Homography, VisionError};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use serde::Deserialize;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Why a calibration produced nothing: the input could not be read (exit 2) or did not
+/// determine a result (exit 1).
+pub enum Failure {
+    Input(String),
+    Calibration(String),
+}
+
+impl From<VisionError> for Failure {
+    fn from(error: VisionError) -> Failure {
+        match error {
+            VisionError::Io { .. } | VisionError::Parse { .. } | VisionError::BadImage(..) | VisionError::EmptyImage => {
+                Failure::Input(error.to_string())
+            }
+            other => Failure::Calibration(other.to_string()),
+        }
+    }
+}
+
+/// `9x6` (inner corners across and down).
+pub fn parse_board(text: &str) -> Result<(u32, u32), String> {
+    let (a, b) =
+        text.split_once(['x', 'X', '×']).ok_or_else(|| format!("--board takes COLSxROWS inner corners, e.g. 9x6, not `{text}`"))?;
+    match (a.trim().parse::<u32>(), b.trim().parse::<u32>()) {
+        (Ok(c), Ok(r)) => Ok((c, r)),
+        _ => Err(format!("--board takes COLSxROWS inner corners, e.g. 9x6, not `{text}`")),
+    }
+}
+
+/// Intrinsics from chessboard images; writes the calibration file. Returns the report.
+pub fn camera(images: &[PathBuf], board: (u32, u32), square_mm: f64, free_k3: bool, output: &Path) -> Result<String, Failure> {
+    let options = CalibrationOptions {
+        board: ChessboardSpec { inner_cols: board.0, inner_rows: board.1, square_mm },
+        fix_k3: !free_k3,
+        ..CalibrationOptions::default()
+    };
+    let calibration = calibrate_files(images, &options)?;
+    calibration.save(output)?;
+    let m = &calibration.model;
+    let mut out = String::new();
+    let _ = writeln!(out, "board {} × {} inner corners, {square_mm} mm squares", board.0, board.1);
+    let mut per_view = calibration.per_view_rms_px.iter();
+    for (path, found) in images.iter().zip(&calibration.found) {
+        match (found, found.then(|| per_view.next()).flatten()) {
+            (true, Some(rms)) => {
+                let _ = writeln!(out, "  {}: {rms:.3} px", path.display());
+            }
+            _ => {
+                let _ = writeln!(out, "  {}: no board found (left out)", path.display());
+            }
+        }
+    }
+    let _ = writeln!(out, "image {} × {}", m.width, m.height);
+    let _ = writeln!(out, "fx {:.3}  fy {:.3}  cx {:.3}  cy {:.3} px", m.fx, m.fy, m.cx, m.cy);
+    let _ = writeln!(out, "k1 {:.6}  k2 {:.6}  p1 {:.6}  p2 {:.6}  k3 {:.6}", m.k1, m.k2, m.p1, m.p2, m.k3);
+    let _ = writeln!(out, "RMS reprojection error {:.4} px over {} views", calibration.rms_px, calibration.views_used());
+    let _ = writeln!(out, "wrote {}", output.display());
+    Ok(out)
+}
+
+/// The pixel → table homography from point pairs; writes it with full precision.
+pub fn homography(pairs_file: &Path, output: &Path) -> Result<String, Failure> {
+    let pairs = read_point_pairs_csv(pairs_file)?;
+    let h = Homography::from_pairs(&pairs)?;
+    let residuals = h.residuals(&pairs)?;
+    let summary = h.summary(&pairs)?;
+    h.save(output, Some(&summary))?;
+    let mut out = String::new();
+    let how = if pairs.len() == 4 { "exact from 4 pairs" } else { "least squares" };
+    let _ = writeln!(out, "{} point pairs, {how}", pairs.len());
+    let _ = writeln!(out, "  {:>10} {:>10}   {:>10} {:>10}   residual", "u px", "v px", "x mm", "y mm");
+    for (pair, r) in pairs.iter().zip(&residuals) {
+        let _ =
+            writeln!(out, "  {:>10.2} {:>10.2}   {:>10.3} {:>10.3}   {r:.4} mm", pair.pixel.x, pair.pixel.y, pair.robot.x, pair.robot.y);
+    }
+    let _ = writeln!(out, "RMS {:.4} mm, largest {:.4} mm", summary.rms_mm, summary.max_mm);
+    let _ = writeln!(out, "wrote {}", output.display());
+    Ok(out)
+}
+
+/// A pose in a samples file: mm, and either roll/pitch/yaw in degrees (R = Rz·Ry·Rx, as in the
+/// language) or a unit quaternion.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PoseJson {
+    x: f64,
+    y: f64,
+    z: f64,
+    roll: Option<f64>,
+    pitch: Option<f64>,
+    yaw: Option<f64>,
+    qw: Option<f64>,
+    qx: Option<f64>,
+    qy: Option<f64>,
+    qz: Option<f64>,
+}
+
+impl PoseJson {
+    fn isometry(&self, what: &str) -> Result<Isometry3<f64>, String> {
+        let translation = Translation3::new(self.x, self.y, self.z);
+        let euler = [self.roll, self.pitch, self.yaw];
+        let quaternion = [self.qw, self.qx, self.qy, self.qz];
+        let rotation = match (euler.iter().any(Option::is_some), quaternion.iter().any(Option::is_some)) {
+            (true, true) => return Err(format!("{what}: give roll/pitch/yaw or qw/qx/qy/qz, not both")),
+            (_, false) => {
+                let [r, p, y] = euler.map(|a| a.unwrap_or(0.0).to_radians());
+                UnitQuaternion::from_euler_angles(r, p, y)
+            }
+            (false, true) => {
+                let [Some(w), Some(x), Some(y), Some(z)] = quaternion else {
+                    return Err(format!("{what}: a quaternion needs all of qw, qx, qy, qz"));
+                };
+                let q = Quaternion::new(w, x, y, z);
+                if (q.norm() - 1.0).abs() > 1e-3 {
+                    return Err(format!("{what}: the quaternion's norm is {:.6}, not 1", q.norm()));
+                }
+                UnitQuaternion::from_quaternion(q)
+            }
+        };
+        Ok(Isometry3::from_parts(translation, rotation))
+    }
+}
+
+/// One sample: where the tool flange was (in the arm's base frame) and where the camera saw the
+/// marker (in its optical frame).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SampleJson {
+    tool: PoseJson,
+    marker: PoseJson,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum SamplesJson {
+    List(Vec<SampleJson>),
+    Object { samples: Vec<SampleJson> },
+}
+
+pub fn parse_method(text: &str) -> Result<HandEyeMethod, String> {
+    Ok(match text.to_ascii_lowercase().as_str() {
+        "tsai" => HandEyeMethod::Tsai,
+        "park" => HandEyeMethod::Park,
+        "horaud" => HandEyeMethod::Horaud,
+        "andreff" => HandEyeMethod::Andreff,
+        "daniilidis" => HandEyeMethod::Daniilidis,
+        other => return Err(format!("unknown hand-eye method `{other}`; use tsai, park, horaud, andreff or daniilidis")),
+    })
+}
+
+/// The eye-in-hand transform from robot poses and marker observations (AX = XB).
+pub fn hand_eye(samples_file: &Path, method: HandEyeMethod, arm: &str, output: Option<&Path>) -> Result<String, Failure> {
+    let text = std::fs::read_to_string(samples_file).map_err(|e| Failure::Input(format!("cannot read {}: {e}", samples_file.display())))?;
+    let parsed: SamplesJson = serde_json::from_str(&text).map_err(|e| Failure::Input(format!("{}: {e}", samples_file.display())))?;
+    let list = match parsed {
+        SamplesJson::List(list) | SamplesJson::Object { samples: list } => list,
+    };
+    let mut samples = Vec::with_capacity(list.len());
+    for (i, s) in list.iter().enumerate() {
+        let base_from_tool = s.tool.isometry(&format!("sample {} tool", i + 1)).map_err(Failure::Input)?;
+        let camera_from_marker = s.marker.isometry(&format!("sample {} marker", i + 1)).map_err(Failure::Input)?;
+        samples.push(HandEyeSample { base_from_tool, camera_from_marker });
+    }
+    let result = calibrate_eye_in_hand(&samples, method)?;
+    let mount = labflow_interpreter::model::Pose::from_isometry(
+        &result.tool_from_camera,
+        labflow_interpreter::model::Frame::ArmTool(arm.to_string()),
+    );
+    let mut out = String::new();
+    let _ = writeln!(out, "{} samples, method {method:?}", samples.len());
+    for (i, r) in result.residuals.iter().enumerate() {
+        let _ = writeln!(out, "  sample {:>3}: {:.3} mm, {:.3} deg", i + 1, r.translation_mm, r.rotation_deg);
+    }
+    let _ = writeln!(out, "RMS {:.3} mm, largest rotation {:.3} deg", result.rms_translation_mm, result.max_rotation_deg);
+    let line = format!(
+        "mount: pose(x: {:.3} mm, y: {:.3} mm, z: {:.3} mm, roll: {:.4} deg, pitch: {:.4} deg, yaw: {:.4} deg) in {arm}.tool",
+        mount.x, mount.y, mount.z, mount.roll, mount.pitch, mount.yaw
+    );
+    let _ = writeln!(out, "the camera on the tool, for its declaration:\n  {line}");
+    if let Some(path) = output {
+        let t = result.tool_from_camera.translation.vector;
+        let q = result.tool_from_camera.rotation;
+        let json = serde_json::json!({
+            "tool_from_camera": {
+                "x": t.x, "y": t.y, "z": t.z,
+                "qw": q.w, "qx": q.i, "qy": q.j, "qz": q.k,
+                "roll": mount.roll, "pitch": mount.pitch, "yaw": mount.yaw,
+            },
+            "method": format!("{method:?}").to_lowercase(),
+            "rms_translation_mm": result.rms_translation_mm,
+            "max_rotation_deg": result.max_rotation_deg,
+            "residuals": result.residuals.iter().map(|r| serde_json::json!({ "translation_mm": r.translation_mm, "rotation_deg": r.rotation_deg })).collect::<Vec<_>>(),
+        });
+        let text = serde_json::to_string_pretty(&json).unwrap_or_default();
+        std::fs::write(path, text + "\n").map_err(|e| Failure::Input(format!("cannot write {}: {e}", path.display())))?;
+        let _ = writeln!(out, "wrote {}", path.display());
+    }
+    Ok(out)
+}

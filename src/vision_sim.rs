@@ -1,0 +1,176 @@
+//! `labflow dry-run --vision rendered`: the simulated cameras render what they see, and the real
+//! detection pipeline reads the frames.
+//!
+//! The default simulator vision is a noise model over the world's truth. Rendered vision swaps each
+//! camera's `Vision` device for `labflow_vision::RenderedVision`: every `detect_markers` or
+//! `detect_qr` renders the camera's view of the world at that moment (its stations' markers,
+//! landmark markers, QR stickers on the zones) through the camera model, with noise and blur, and
+//! runs the OpenCV pipeline on the image. Each zone's homography is computed from the same camera
+//! model and the zone's observation pose, as a calibration against the table would give it.
+//! Faults and the time a frame takes are those of the simulated vision. A hand-held scanner's
+//! camera keeps the noise model: the simulated person does not aim it at a landmark.
+
+use labflow_interpreter::drivers::error::DriverError;
+use labflow_interpreter::drivers::sim::devices::Shared;
+use labflow_interpreter::drivers::sim::{FaultKind, SimLab, StickerKind};
+use labflow_interpreter::drivers::traits::{MarkerDetection, QrDetection, Vision};
+use labflow_interpreter::dryrun::SimCustomizer;
+use labflow_interpreter::model::{Camera, Frame, Lab};
+use labflow_vision::sorting::PointPair;
+use labflow_vision::{CameraModel, Homography, ItemKind, RenderOptions, RenderedVision, Scene, SceneItem, SceneSource};
+use nalgebra::{Matrix3, Point3};
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// The camera model of a simulated camera: its calibration file if it can be read, else a model
+/// for its resolution (1920 × 1080 by default) with a focal length of 0.45 image widths (about
+/// 96° across: a table camera 18 cm above the parts sees 40 × 22 cm) and a little barrel distortion.
+pub fn camera_model(camera: &Camera, base: &Path) -> Result<(CameraModel, String), String> {
+    if let Some(file) = &camera.intrinsics {
+        let path = base.join(file);
+        if path.exists() {
+            let model = CameraModel::load(&path).map_err(|e| format!("camera `{}`: {}: {e}", camera.name, path.display()))?;
+            return Ok((model, format!("calibration {}", path.display())));
+        }
+    }
+    let (width, height) = camera.resolution.unwrap_or((1920, 1080));
+    let f = 0.45 * f64::from(width);
+    let mut model = CameraModel::pinhole(width, height, f, f, f64::from(width) / 2.0, f64::from(height) / 2.0);
+    model.k1 = -0.05;
+    model.k2 = 0.01;
+    model.validate().map_err(|e| format!("camera `{}`: {e}", camera.name))?;
+    Ok((model, format!("default model {width} × {height}, f = {f} px")))
+}
+
+/// The language writes AprilTag dictionaries as `36h11`; OpenCV's names are `apriltag_36h11`.
+fn dictionary_name(dictionary: &str) -> String {
+    let is_apriltag = dictionary.split_once('h').is_some_and(|(a, b)| {
+        !a.is_empty() && !b.is_empty() && a.chars().all(|c| c.is_ascii_digit()) && b.chars().all(|c| c.is_ascii_digit())
+    });
+    if is_apriltag {
+        format!("apriltag_{dictionary}")
+    } else {
+        dictionary.to_string()
+    }
+}
+
+/// How the rendered frames differ from perfect ones.
+pub fn render_options(seed: u64) -> RenderOptions {
+    RenderOptions { noise_sigma: 1.5, blur_sigma: 0.6, seed, ..RenderOptions::default() }
+}
+
+/// A camera's view of the simulated world as a scene to render.
+fn scene_source(world: Shared, camera: String) -> SceneSource {
+    Arc::new(move || {
+        let items = SimLab::view(&world, &camera)
+            .into_iter()
+            .map(|sticker| SceneItem {
+                camera_from_item: sticker.camera_from_sticker,
+                kind: match sticker.kind {
+                    StickerKind::Marker { dictionary, id, size } => {
+                        ItemKind::Marker { dictionary: dictionary_name(&dictionary), id, size_mm: size }
+                    }
+                    StickerKind::Qr { text, size } => ItemKind::Qr { text, size_mm: size },
+                },
+            })
+            .collect();
+        Scene { items }
+    })
+}
+
+/// The pixel → zone homography of a camera on an arm's tool at the zone's observation pose,
+/// for stickers at the zone's pick height: the map a calibration against the table would give.
+pub fn zone_homography(
+    model: &CameraModel,
+    camera: &Camera,
+    observe: &labflow_interpreter::model::Pose,
+    pick_z: f64,
+) -> Result<Matrix3<f64>, String> {
+    let mount = camera.mount.as_ref().map(|m| m.isometry()).unwrap_or_else(nalgebra::Isometry3::identity);
+    let camera_from_zone = (observe.isometry() * mount).inverse();
+    let mut pairs = Vec::new();
+    for dx in [-120.0, -40.0, 40.0, 120.0] {
+        for dy in [-60.0, 0.0, 60.0] {
+            let on_table = Point3::new(observe.x + dx, observe.y + dy, pick_z);
+            let pixel = model.project_undistorted(&(camera_from_zone * on_table)).map_err(|e| e.to_string())?;
+            pairs.push(PointPair::new(pixel.x, pixel.y, on_table.x, on_table.y));
+        }
+    }
+    Ok(*Homography::from_pairs(&pairs).map_err(|e| e.to_string())?.matrix())
+}
+
+/// A rendered camera that takes the simulated vision's time and honours its faults.
+struct SimRenderedVision {
+    inner: Result<RenderedVision, String>,
+    world: Shared,
+}
+
+impl SimRenderedVision {
+    fn vision(&self) -> Result<&RenderedVision, DriverError> {
+        self.inner.as_ref().map_err(|reason| DriverError::Unreachable { device: "vision".to_string(), reason: reason.clone() })
+    }
+
+    fn fault(&self, kind: FaultKind) -> bool {
+        self.world.lock().unwrap_or_else(|p| p.into_inner()).fault(kind)
+    }
+}
+
+#[async_trait::async_trait]
+impl Vision for SimRenderedVision {
+    async fn detect_markers(&self, dictionary: &str, size: f64) -> Result<Vec<MarkerDetection>, DriverError> {
+        tokio::time::sleep(Duration::from_secs_f64(1.0 / 30.0)).await;
+        if self.fault(FaultKind::MarkerNotSeen) {
+            return Ok(Vec::new());
+        }
+        self.vision()?.detect_markers(&dictionary_name(dictionary), size).await
+    }
+
+    async fn detect_qr(&self) -> Result<Vec<QrDetection>, DriverError> {
+        tokio::time::sleep(Duration::from_secs_f64(0.1)).await;
+        if self.fault(FaultKind::QrUnreadable) {
+            return Err(DriverError::QrUnreadable);
+        }
+        self.vision()?.detect_qr().await
+    }
+}
+
+/// Rendered vision for every camera of `lab`, whose calibration files are relative to `base`.
+/// Returns the change to make to each simulated lab, and a line per camera saying which model it
+/// renders with.
+pub fn customizer(lab: &Lab, base: &Path) -> Result<(SimCustomizer, Vec<String>), String> {
+    let mut models = Vec::new();
+    let mut notes = Vec::new();
+    for camera in &lab.cameras {
+        // The simulated person holds a scanner with its camera straight over the target, where a
+        // real field of view shows no landmark; scanners keep the noise model.
+        if lab.scanners.iter().any(|s| s.camera == camera.name) {
+            notes.push(format!("camera `{}`: a hand-held scanner's, kept on the noise model", camera.name));
+            continue;
+        }
+        let (model, source) = camera_model(camera, base)?;
+        notes.push(format!("camera `{}`: {source}", camera.name));
+        models.push((camera.clone(), model));
+    }
+    let mut homographies = Vec::new();
+    for zone in &lab.zones {
+        let Some((camera, model)) = models.iter().find(|(c, _)| c.name == zone.camera) else { continue };
+        if !matches!(camera.on, Some(Frame::ArmTool(_))) || zone.observe.frame != zone.frame {
+            continue;
+        }
+        homographies.push((zone.name.clone(), zone_homography(model, camera, &zone.observe, zone.pick_z)?));
+    }
+    let hook = move |sim: &mut SimLab| {
+        let seed = sim.world.lock().unwrap_or_else(|p| p.into_inner()).config.seed;
+        for (i, (camera, model)) in models.iter().enumerate() {
+            let source = scene_source(sim.world.clone(), camera.name.clone());
+            let options = render_options(seed.wrapping_mul(1000).wrapping_add(i as u64 * 100_000_000));
+            let inner = RenderedVision::new(*model, source, options).map_err(|e| e.to_string());
+            sim.devices.vision.insert(camera.name.clone(), Arc::new(SimRenderedVision { inner, world: sim.world.clone() }));
+        }
+        for (zone, h) in &homographies {
+            sim.devices.homographies.insert(zone.clone(), *h);
+        }
+    };
+    Ok((SimCustomizer(Arc::new(hook)), notes))
+}
