@@ -326,6 +326,13 @@ fn a_touch_layout_that_cannot_meet_the_tolerance_warns_with_the_figure() {
     let codes: Vec<&str> = checked.diagnostics.iter().map(|d| d.code).collect();
     assert_eq!(codes, ["W0308"], "{:?}", checked.diagnostics);
     assert!(checked.diagnostics[0].message.contains("predicted to place within"), "{}", checked.diagnostics[0].message);
+    // A loop whose count is a parameter is checked to a fixed point over several passes, of which
+    // only the last keeps its diagnostics: the warning must survive that too.
+    let looped = VISIT_A.replace("protocol p() {\n  repeat 1 {", "protocol p(n: count = 5) {\n  repeat n {");
+    assert_ne!(looped, VISIT_A);
+    let checked = labflow_interpreter::check("t.lab", &with(&cramped, &looped), None, &NoFiles);
+    let codes: Vec<&str> = checked.diagnostics.iter().map(|d| d.code).collect();
+    assert_eq!(codes, ["W0308"], "{:?}", checked.diagnostics);
 }
 
 // --- 6. recovery coverage ----------------------------------------------------------------------

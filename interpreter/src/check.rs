@@ -245,8 +245,11 @@ pub struct Checker<'a> {
     out_of_fuel: bool,
     /// For each enclosing handler, innermost last: the join of the states its failures leave.
     collectors: Vec<Option<State>>,
-    /// Station and arm pairs whose touch localization error was already predicted.
-    predicted: std::collections::HashSet<(usize, usize)>,
+    /// The predicted touch localization error of each station and arm pair (`None` when it
+    /// cannot be predicted), computed once: a loop's body is checked more than once, and the
+    /// diagnostics of all but its last pass are dropped, so the warning is issued on every
+    /// pass and duplicates are removed with the others at the end.
+    predicted: HashMap<(usize, usize), Option<labflow_drivers::geometry::Prediction>>,
     /// Item names, by the bit they have in a gripper's holds.
     items: Vec<String>,
 }
@@ -265,7 +268,7 @@ impl<'a> Checker<'a> {
             fuel,
             out_of_fuel: false,
             collectors: Vec::new(),
-            predicted: std::collections::HashSet::new(),
+            predicted: HashMap::new(),
             items: Vec::new(),
         }
     }
@@ -1060,22 +1063,20 @@ impl<'a> Checker<'a> {
     /// arm's probe, propagated through the fit by a quick seeded Monte Carlo, gives the 95th
     /// percentile of the handover error. Each station and arm is predicted once.
     fn predict_touch(&mut self, station: usize, arm: usize, span: Span) {
-        if !self.predicted.insert((station, arm)) {
-            return;
-        }
         let model = &self.lab.stations[station];
-        let (Some(Tool::Probe { tip, noise, .. }), Some(layout)) = (&self.lab.arms[arm].tool, crate::exec::touch_layout(model)) else {
-            return;
-        };
-        let handover = model.handover.as_ref().map(|h| h.isometry()).unwrap_or_else(nalgebra::Isometry3::identity);
+        let Some(Tool::Probe { tip, noise, .. }) = &self.lab.arms[arm].tool else { return };
+        let noise = *noise;
+        let prediction = *self.predicted.entry((station, arm)).or_insert_with(|| {
+            let layout = crate::exec::touch_layout(model)?;
+            let handover = model.handover.as_ref().map(|h| h.isometry()).unwrap_or_else(nalgebra::Isometry3::identity);
+            labflow_drivers::geometry::predict_handover_error(&layout, tip / 2.0, &handover, noise, 200, 0x7ac4).ok()
+        });
+        let Some(prediction) = prediction else { return };
         let tolerance = model.tolerance.clone().unwrap_or(crate::model::Tolerance { position: 1.5, angle: None });
-        let Ok(prediction) = labflow_drivers::geometry::predict_handover_error(&layout, tip / 2.0, &handover, *noise, 200, 0x7ac4) else {
-            return;
-        };
         let position_bad = prediction.position_95 > tolerance.position;
         let angle_bad = tolerance.angle.is_some_and(|a| prediction.angle_95 > a);
         if position_bad || angle_bad {
-            let angle = tolerance.angle.map(|a| format!(", {} deg", fmt(a))).unwrap_or_default();
+            let angle = tolerance.angle.map(|a| format!(", {} deg", crate::units::format_float(a))).unwrap_or_default();
             self.diagnostics.push(
                 Diagnostic::warning(
                     "W0308",
@@ -1084,10 +1085,10 @@ impl<'a> Checker<'a> {
                         model.name,
                         fmt2(prediction.position_95),
                         fmt2(prediction.angle_95),
-                        fmt(tolerance.position)
+                        crate::units::format_float(tolerance.position)
                     ),
                     span,
-                    format!("with {} mm contact noise", fmt2(*noise)),
+                    format!("with {} mm contact noise", fmt2(noise)),
                 )
                 .with_hint("spread the touch points further apart on larger faces, bring the handover closer to the touched corner, or use a more precise probe"),
             );
