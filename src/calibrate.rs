@@ -33,7 +33,8 @@ pub fn parse_board(text: &str) -> Result<(u32, u32), String> {
     let (a, b) =
         text.split_once(['x', 'X', '×']).ok_or_else(|| format!("--board takes COLSxROWS inner corners, e.g. 9x6, not `{text}`"))?;
     match (a.trim().parse::<u32>(), b.trim().parse::<u32>()) {
-        (Ok(c), Ok(r)) => Ok((c, r)),
+        (Ok(c), Ok(r)) if (3..=200).contains(&c) && (3..=200).contains(&r) => Ok((c, r)),
+        (Ok(_), Ok(_)) => Err(format!("--board needs 3 to 200 inner corners each way, not `{text}`")),
         _ => Err(format!("--board takes COLSxROWS inner corners, e.g. 9x6, not `{text}`")),
     }
 }

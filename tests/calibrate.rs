@@ -100,9 +100,13 @@ fn calibrate_camera_recovers_the_intrinsics_of_rendered_views() {
     let out = labflow(&["calibrate", "camera", "-o", arg(&few), arg(&images[0]), arg(&images[8])]);
     assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
     assert!(!few.exists());
-    // A board size the images do not show is not found; a missing file is an I/O problem.
+    // A board that is not a size, or one OpenCV cannot detect, is a usage problem; so is a
+    // missing file.
     let out = labflow(&["calibrate", "camera", "--board", "nine", arg(&images[0])]);
     assert_eq!(out.status.code(), Some(2));
+    let out = labflow(&["calibrate", "camera", "--board", "2x2", arg(&images[0])]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("3 to 200 inner corners"), "{}", text(&out.stderr));
     let out = labflow(&["calibrate", "camera", arg(&dir.join("missing.png"))]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
 }

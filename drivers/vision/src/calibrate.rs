@@ -31,9 +31,10 @@ impl ChessboardSpec {
         if self.square_mm <= 0.0 {
             return Err(VisionError::InvalidArgument(format!("the square size must be positive, not {} mm", self.square_mm)));
         }
-        if self.inner_cols < 2 || self.inner_rows < 2 || self.inner_cols > 200 || self.inner_rows > 200 {
+        // OpenCV's detector needs more than two inner corners each way.
+        if self.inner_cols < 3 || self.inner_rows < 3 || self.inner_cols > 200 || self.inner_rows > 200 {
             return Err(VisionError::InvalidArgument(format!(
-                "a chessboard needs 2 to 200 inner corners each way, not {} × {}",
+                "a chessboard to calibrate with needs 3 to 200 inner corners each way, not {} × {}",
                 self.inner_cols, self.inner_rows
             )));
         }

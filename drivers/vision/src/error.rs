@@ -31,8 +31,10 @@ pub enum VisionError {
     InvalidArgument(String),
     /// Point pairs or poses that do not determine the result (collinear points, no rotation).
     Degenerate(String),
-    /// Fewer points than the computation needs.
+    /// Fewer point pairs than the computation needs.
     TooFewPoints { needed: usize, got: usize },
+    /// Fewer hand-eye samples (robot pose and marker observation) than the computation needs.
+    TooFewSamples { needed: usize, got: usize },
     /// Fewer calibration views showed the board than the calibration needs.
     TooFewViews { needed: usize, found: usize, total: usize },
     /// A point that cannot be projected or undistorted (behind the camera, outside the lens model).
@@ -73,6 +75,9 @@ impl fmt::Display for VisionError {
             VisionError::InvalidArgument(m) => write!(f, "invalid argument: {m}"),
             VisionError::Degenerate(m) => write!(f, "degenerate input: {m}"),
             VisionError::TooFewPoints { needed, got } => write!(f, "{got} point pairs given, at least {needed} are needed"),
+            VisionError::TooFewSamples { needed, got } => {
+                write!(f, "{got} samples (tool pose and marker observation) given, at least {needed} are needed")
+            }
             VisionError::TooFewViews { needed, found, total } => {
                 write!(f, "the chessboard was found in {found} of {total} images, at least {needed} are needed")
             }

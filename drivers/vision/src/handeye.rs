@@ -74,7 +74,7 @@ const MIN_AXIS_ANGLE_DEG: f64 = 5.0;
 /// least two different axes; otherwise the problem has no unique answer.
 pub fn calibrate_eye_in_hand(samples: &[HandEyeSample], method: HandEyeMethod) -> Result<HandEyeCalibration, VisionError> {
     if samples.len() < 3 {
-        return Err(VisionError::TooFewPoints { needed: 3, got: samples.len() });
+        return Err(VisionError::TooFewSamples { needed: 3, got: samples.len() });
     }
     for (i, s) in samples.iter().enumerate() {
         check_pose(&format!("sample {} base_from_tool", i + 1), &s.base_from_tool)?;
@@ -116,7 +116,7 @@ pub fn hand_eye_residuals(
     tool_from_camera: &Isometry3<f64>,
 ) -> Result<(Isometry3<f64>, Vec<HandEyeResidual>), VisionError> {
     if samples.is_empty() {
-        return Err(VisionError::TooFewPoints { needed: 1, got: 0 });
+        return Err(VisionError::TooFewSamples { needed: 1, got: 0 });
     }
     check_pose("tool_from_camera", tool_from_camera)?;
     let markers: Vec<Isometry3<f64>> = samples.iter().map(|s| s.base_from_tool * tool_from_camera * s.camera_from_marker).collect();

@@ -92,7 +92,7 @@ fn noisy_samples_stay_close() {
 #[test]
 fn bad_samples_are_typed_errors() {
     let good = samples(6, 4);
-    assert!(matches!(calibrate_eye_in_hand(&good[..2], HandEyeMethod::Park), Err(VisionError::TooFewPoints { needed: 3, got: 2 })));
+    assert!(matches!(calibrate_eye_in_hand(&good[..2], HandEyeMethod::Park), Err(VisionError::TooFewSamples { needed: 3, got: 2 })));
     let mut nan = good.clone();
     nan[3].base_from_tool.translation.vector.y = f64::NAN;
     assert!(matches!(calibrate_eye_in_hand(&nan, HandEyeMethod::Park), Err(VisionError::NotFinite(_))));
@@ -110,5 +110,5 @@ fn bad_samples_are_typed_errors() {
         })
         .collect();
     assert!(matches!(calibrate_eye_in_hand(&flat, HandEyeMethod::Tsai), Err(VisionError::Degenerate(_))));
-    assert!(matches!(hand_eye_residuals(&[], &tool_from_camera()), Err(VisionError::TooFewPoints { .. })));
+    assert!(matches!(hand_eye_residuals(&[], &tool_from_camera()), Err(VisionError::TooFewSamples { .. })));
 }
