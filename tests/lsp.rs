@@ -11,6 +11,8 @@ struct Client {
     stdin: ChildStdin,
     messages: Receiver<Value>,
     next_id: i64,
+    /// The server's semantic token legend.
+    token_types: Vec<String>,
 }
 
 impl Client {
@@ -53,9 +55,11 @@ impl Client {
                 }
             }
         });
-        let mut client = Client { child, stdin, messages, next_id: 1 };
+        let mut client = Client { child, stdin, messages, next_id: 1, token_types: Vec::new() };
         let result = client.request("initialize", json!({ "processId": null, "rootUri": null, "capabilities": {} }));
         assert!(result["capabilities"]["hoverProvider"].as_bool().unwrap_or(false));
+        let legend = &result["capabilities"]["semanticTokensProvider"]["legend"]["tokenTypes"];
+        client.token_types = legend.as_array().into_iter().flatten().filter_map(|t| t.as_str().map(String::from)).collect();
         client.notify("initialized", json!({}));
         client
     }
@@ -84,6 +88,20 @@ impl Client {
     }
 
     /// The next diagnostics published for `uri`.
+    /// The document's semantic tokens, decoded: (line, UTF-16 column, length, token type).
+    fn semantic_tokens(&mut self, doc: &Value) -> Vec<(u64, u64, u64, String)> {
+        let tokens = self.request("textDocument/semanticTokens/full", json!({ "textDocument": doc }));
+        let data: Vec<u64> = tokens["data"].as_array().into_iter().flatten().filter_map(Value::as_u64).collect();
+        let (mut line, mut column) = (0, 0);
+        let mut out = Vec::new();
+        for t in data.chunks_exact(5) {
+            line += t[0];
+            column = if t[0] == 0 { column + t[1] } else { t[1] };
+            out.push((line, column, t[2], self.token_types.get(t[3] as usize).cloned().unwrap_or_default()));
+        }
+        out
+    }
+
     fn diagnostics(&mut self, uri: &str) -> Vec<Value> {
         loop {
             let message = self.messages.recv_timeout(Duration::from_secs(20)).expect("diagnostics within 20 s");
@@ -254,6 +272,21 @@ fn script_functions_show_their_signature_and_script_errors_their_place() {
     let definition =
         client.request("textDocument/definition", json!({ "textDocument": doc, "position": position_of(&text, "bin_for(item.label)", 2) }));
     assert_eq!(definition["range"]["start"], position_of(&text, "bin_for(label", 0));
+    // Semantic tokens inside the body are Rhai's: its keywords, strings, the parameter, calls.
+    let tokens = client.semantic_tokens(&doc);
+    let token_at = |needle: &str, plus: usize| {
+        let p = position_of(&text, needle, plus);
+        let (line, column) = (p["line"].as_u64().expect("line"), p["character"].as_u64().expect("column"));
+        tokens.iter().find(|t| t.0 == line && t.1 == column).map(|t| (t.2, t.3.clone()))
+    };
+    assert_eq!(token_at("let known", 0), Some((3, "keyword".to_string())));
+    assert_eq!(token_at("\"A\", \"B\"", 0), Some((3, "string".to_string())));
+    assert_eq!(token_at("label;", 0), Some((5, "parameter".to_string())));
+    assert_eq!(token_at("make_upper", 0), Some((10, "function".to_string())));
+    assert_eq!(token_at("\"reject\" }", 0), Some((8, "string".to_string())));
+    // Outside the body the Lab tokens go on: the signature's types and the protocol's keywords.
+    assert_eq!(token_at("script fn bin_for", 0), Some((6, "keyword".to_string())));
+    assert_eq!(token_at("repeat until", 0), Some((6, "keyword".to_string())));
     // A Rhai mistake in the body is a diagnostic where it is.
     let broken = text.replacen("l.make_upper();", "l.make_uper();", 1);
     client

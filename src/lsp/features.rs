@@ -580,7 +580,30 @@ pub fn semantic_tokens(server: &Server, params: SemanticTokensParams) -> Option<
     let checked = analysis(doc)?;
     let file = SourceFile::new("", doc.text.clone(), None);
     let mut tokens: Vec<(usize, usize, u32, u32)> = Vec::new();
-    for (start, end, kind) in lex(&doc.text) {
+    // Script bodies are Rhai: they get Rhai's tokens, and the Lab lexer sees only the rest.
+    let bodies = script_bodies(checked, &doc.text);
+    let mut lab_tokens = Vec::new();
+    let mut from = 0;
+    for (body_start, body_end, params) in &bodies {
+        lab_tokens.extend(lex(&doc.text[from..*body_start]).into_iter().map(|(a, b, k)| (a + from, b + from, k)));
+        for (a, b, kind) in lex_rhai(&doc.text[*body_start..*body_end]) {
+            let (a, b) = (a + body_start, b + body_start);
+            let ty = match kind {
+                RhaiToken::Comment => SemanticTokenType::COMMENT,
+                RhaiToken::Text => SemanticTokenType::STRING,
+                RhaiToken::Number => SemanticTokenType::NUMBER,
+                RhaiToken::Keyword => SemanticTokenType::KEYWORD,
+                RhaiToken::Operator => SemanticTokenType::OPERATOR,
+                RhaiToken::Call => SemanticTokenType::FUNCTION,
+                RhaiToken::Word if params.iter().any(|p| p == &doc.text[a..b]) => SemanticTokenType::PARAMETER,
+                RhaiToken::Word => continue,
+            };
+            tokens.push((a, b, token_index(ty), 0));
+        }
+        from = *body_end;
+    }
+    lab_tokens.extend(lex(&doc.text[from..]).into_iter().map(|(a, b, k)| (a + from, b + from, k)));
+    for (start, end, kind) in lab_tokens {
         let (ty, modifiers) = match kind {
             Token::Comment { doc: true } => (SemanticTokenType::COMMENT, 2),
             Token::Comment { .. } => (SemanticTokenType::COMMENT, 0),
@@ -613,6 +636,7 @@ pub fn semantic_tokens(server: &Server, params: SemanticTokensParams) -> Option<
         };
         tokens.push((start, end, token_index(ty), modifiers));
     }
+    tokens.sort_by_key(|t| t.0);
     let mut data = Vec::with_capacity(tokens.len());
     let (mut last_line, mut last_col) = (0u32, 0u32);
     for (start, end, ty, modifiers) in tokens {
@@ -660,6 +684,130 @@ fn reference_kind(checked: &Checked, offset: usize) -> Option<Referent> {
 
 fn is_declaration(checked: &Checked, offset: usize) -> bool {
     declaration_at(checked, offset).is_some_and(|s| s.start as usize == offset)
+}
+
+/// The byte ranges of the open file's script bodies, in order, each with its parameters' names.
+fn script_bodies(checked: &Checked, text: &str) -> Vec<(usize, usize, Vec<String>)> {
+    let Some(module) = checked.loaded.modules.first().and_then(|m| m.ast.as_ref()) else { return Vec::new() };
+    let mut out: Vec<(usize, usize, Vec<String>)> = module
+        .items
+        .iter()
+        .filter_map(|item| match item {
+            Item::Script(f) => {
+                let body = f.body.as_ref()?;
+                let params = f.params.iter().map(|p| p.name.name.clone()).collect();
+                Some((body.span.start as usize, body.span.end as usize, params))
+            }
+            _ => None,
+        })
+        .collect();
+    out.sort_by_key(|b| b.0);
+    // Bodies never overlap; a stale analysis of an edited buffer must not make them.
+    let mut end = 0;
+    out.retain(|b| {
+        let keep = b.0 >= end && b.0 <= b.1 && text.get(b.0..b.1).is_some();
+        if keep {
+            end = b.1;
+        }
+        keep
+    });
+    out
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum RhaiToken {
+    Comment,
+    Text,
+    Number,
+    Keyword,
+    Operator,
+    /// A name followed by `(`.
+    Call,
+    Word,
+}
+
+/// Rhai's reserved words that scripts here can use.
+const RHAI_KEYWORDS: &[&str] = &[
+    "let", "const", "if", "else", "switch", "do", "while", "until", "loop", "for", "in", "break", "continue", "return", "throw", "try",
+    "catch", "fn", "private", "true", "false", "this", "global",
+];
+
+/// A small lexer for Rhai bodies: comments (block comments nest), strings with escapes,
+/// back-tick strings (which may span lines), character literals, numbers, names and operators.
+fn lex_rhai(source: &str) -> Vec<(usize, usize, RhaiToken)> {
+    let bytes = source.as_bytes();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < bytes.len() {
+        let c = bytes[i];
+        let start = i;
+        if c == b'/' && bytes.get(i + 1) == Some(&b'/') {
+            while i < bytes.len() && bytes[i] != b'\n' {
+                i += 1;
+            }
+            out.push((start, i, RhaiToken::Comment));
+        } else if c == b'/' && bytes.get(i + 1) == Some(&b'*') {
+            let mut depth = 0;
+            while i < bytes.len() {
+                if bytes[i] == b'/' && bytes.get(i + 1) == Some(&b'*') {
+                    depth += 1;
+                    i += 2;
+                } else if bytes[i] == b'*' && bytes.get(i + 1) == Some(&b'/') {
+                    depth -= 1;
+                    i += 2;
+                    if depth == 0 {
+                        break;
+                    }
+                } else {
+                    i += 1;
+                }
+            }
+            out.push((start, i.min(bytes.len()), RhaiToken::Comment));
+        } else if c == b'"' || c == b'`' || c == b'\'' {
+            i += 1;
+            while i < bytes.len() && bytes[i] != c && (c == b'`' || bytes[i] != b'\n') {
+                if bytes[i] == b'\\' {
+                    i += 1;
+                }
+                i += 1;
+            }
+            i = (i + 1).min(bytes.len());
+            out.push((start, i, RhaiToken::Text));
+        } else if c.is_ascii_digit() {
+            while i < bytes.len()
+                && (bytes[i].is_ascii_alphanumeric()
+                    || bytes[i] == b'_'
+                    || (bytes[i] == b'.' && bytes.get(i + 1).is_some_and(u8::is_ascii_digit)))
+            {
+                i += 1;
+            }
+            out.push((start, i, RhaiToken::Number));
+        } else if c.is_ascii_alphabetic() || c == b'_' {
+            while i < bytes.len() && (bytes[i].is_ascii_alphanumeric() || bytes[i] == b'_') {
+                i += 1;
+            }
+            let word = &source[start..i];
+            let kind = if RHAI_KEYWORDS.contains(&word) {
+                RhaiToken::Keyword
+            } else if source[i..].trim_start().starts_with('(') {
+                RhaiToken::Call
+            } else {
+                RhaiToken::Word
+            };
+            out.push((start, i, kind));
+        } else if b"+-*/%<>=!&|^?".contains(&c) {
+            while i < bytes.len()
+                && b"+-*/%<>=!&|^?".contains(&bytes[i])
+                && !(bytes[i] == b'/' && matches!(bytes.get(i + 1), Some(b'/' | b'*')))
+            {
+                i += 1;
+            }
+            out.push((start, i, RhaiToken::Operator));
+        } else {
+            i += source[i..].chars().next().map(char::len_utf8).unwrap_or(1);
+        }
+    }
+    out
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
