@@ -327,19 +327,19 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
     if let Some(d) = &request.disturbance {
         let parts: Vec<Option<f64>> = d.split(',').map(|x| x.trim().parse::<f64>().ok().filter(|v| v.is_finite() && *v >= 0.0)).collect();
         match parts.as_slice() {
-            [Some(mm), Some(deg)] => {
+            [Some(mm), Some(deg)] if *mm <= 1000.0 && *deg <= 180.0 => {
                 options.sim.disturbance_mm = *mm;
                 options.sim.disturbance_deg = *deg;
             }
             _ => {
-                eprintln!("error: --disturbance takes MM,DEG, e.g. 10,90");
+                eprintln!("error: --disturbance takes MM,DEG with at most 1000 mm and 180 deg, e.g. 10,90");
                 return EXIT_USAGE;
             }
         }
     }
     if let Some(sigma) = request.touch_noise {
-        if !(sigma.is_finite() && sigma >= 0.0) {
-            eprintln!("error: --touch-noise takes a standard deviation in mm, not {sigma}");
+        if !(sigma.is_finite() && (0.0..=100.0).contains(&sigma)) {
+            eprintln!("error: --touch-noise takes a standard deviation of 0 to 100 mm, not {sigma}");
             return EXIT_USAGE;
         }
         options.sim.touch_sigma_mm = sigma;

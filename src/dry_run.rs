@@ -88,8 +88,25 @@ pub fn render_run(result: &DryRun, timeline: bool) -> String {
                 f.step, f.kind, f.location.file, f.location.line, f.reason
             );
         }
+        None if result.success => {
+            let _ = writeln!(out, "success");
+        }
         None => {
-            let _ = writeln!(out, "{}", if result.success { "success" } else { "finished, with placements or picks out of tolerance" });
+            let w = &result.world;
+            let mut what = Vec::new();
+            if w.placements.iter().any(|p| !p.within_tolerance) {
+                what.push("placements out of tolerance");
+            }
+            if w.picks.iter().any(|p| !p.held) {
+                what.push("picks that missed");
+            }
+            if w.sorted.iter().any(|s| !s.correct) {
+                what.push("parts in the wrong bin or dropped");
+            }
+            if result.run.recovered > 0 {
+                what.push("failures that recover blocks handled");
+            }
+            let _ = writeln!(out, "finished, with {}", what.join(", "));
         }
     }
     out

@@ -42,6 +42,9 @@ fn usage_and_io_problems_exit_two() {
     assert_eq!(labflow(&["explain", "E9999"]).status.code(), Some(2));
     assert_eq!(labflow(&["plan", "protocols/cmc.lab", "--param", "nonsense"]).status.code(), Some(2));
     assert_eq!(labflow(&["plan", "protocols/cmc.lab", "--param", "cycles=2 mm"]).status.code(), Some(2));
+    // Simulator settings outside what the simulator can draw from are refused, not a panic.
+    assert_eq!(labflow(&["dry-run", "protocols/cmc.lab", "--disturbance", "1e308,5"]).status.code(), Some(2));
+    assert_eq!(labflow(&["dry-run", "protocols/cmc.lab", "--touch-noise", "1e300"]).status.code(), Some(2));
 }
 
 #[test]

@@ -76,6 +76,29 @@ fn the_qr_protocol_sorts_every_part_into_its_bin() {
 }
 
 #[test]
+fn a_plate_let_go_away_from_the_instrument_that_waits_for_it_is_a_failed_placement() {
+    // 250 mm above the handover: the plate is dropped, not placed; the run cannot succeed.
+    let source = std::fs::read_to_string("protocols/cmc.lab").expect("readable");
+    let dropped = source.replacen("place plate at s.handover with r2", "place plate at s.handover + offset(z: 250 mm) with r2", 1);
+    assert_ne!(dropped, source);
+    let result = run(&plan_source(&dropped), SimConfig::default());
+    assert_eq!(result.world.placements.len(), 15, "every release at a waiting instrument is judged");
+    assert!(result.world.placements.iter().all(|p| !p.within_tolerance && (p.position_error - 250.0).abs() < 5.0));
+    assert!(!result.success);
+}
+
+#[test]
+fn parts_in_the_wrong_bin_fail_the_run() {
+    let source = std::fs::read_to_string("protocols/qr_sort.lab").expect("readable");
+    let wrong = source.replacen("drop[bin_for(item.label)]", "drop[\"A\"]", 1);
+    assert_ne!(wrong, source);
+    let result = run(&plan_source(&wrong), SimConfig::default());
+    assert!(result.run.failure.is_none());
+    assert!(result.world.sorted.iter().any(|s| !s.correct) && result.world.sorted.iter().any(|s| s.correct));
+    assert!(!result.success);
+}
+
+#[test]
 fn the_scanner_protocol_picks_at_the_scanned_targets() {
     let result = run(&plan_file("protocols/scanner_pick.lab"), SimConfig::default());
     assert!(result.success, "{:?}", result.run.failure);
@@ -288,6 +311,42 @@ fn a_loop_that_never_ends_is_stopped() {
     let failure = result.run.failure.expect("stopped");
     assert!(failure.reason.contains("50 iterations"), "{}", failure.reason);
     assert!((result.run.duration - 50.0).abs() < 1e-6);
+}
+
+#[test]
+fn an_enormous_repeat_or_endless_retries_run_into_the_step_budget() {
+    let options = DryRunOptions {
+        exec: labflow_interpreter::exec::ExecOptions { max_steps: 1000, ..Default::default() },
+        ..DryRunOptions::default()
+    };
+    // The largest count there is: without a budget this would run for ever.
+    let plan = plan_source("protocol p() {\n  repeat 18446744073709551615 {\n    wait 1 s\n  }\n}");
+    let result = dry_run(&plan, &options);
+    let failure = result.run.failure.expect("stopped");
+    assert!(failure.reason.contains("went past 1000 steps"), "{}", failure.reason);
+    assert_eq!(failure.location.line, 3);
+    // The default budget is far above the reference workflows' few hundred steps.
+    let default_budget = labflow_interpreter::exec::ExecOptions::default().max_steps;
+    assert!(default_budget >= 10_000_000, "{default_budget}");
+}
+
+#[test]
+fn absurd_waits_and_frame_counts_are_errors_not_panics_or_hangs() {
+    let plan = plan_source("protocol p() {\n  wait 99999999999999999999999 h\n}");
+    let failure = dry_run(&plan, &DryRunOptions::default()).run.failure.expect("refused");
+    assert!(failure.reason.contains("at most a year"), "{}", failure.reason);
+    assert_eq!(failure.location.line, 2);
+    // A year is fine, and costs no wall time.
+    let plan = plan_source("protocol p() {\n  wait 8760 h\n}");
+    let result = dry_run(&plan, &DryRunOptions::default());
+    assert!(result.run.failure.is_none(), "{:?}", result.run.failure);
+    assert!((result.run.duration - 8760.0 * 3600.0).abs() < 1e-3);
+    let source = std::fs::read_to_string("protocols/scanner_pick.lab").expect("readable");
+    let many = source.replacen("over 30 frames", "over 99999999999 frames", 1);
+    assert_ne!(many, source);
+    let result = dry_run(&plan_source(&many), &DryRunOptions::default());
+    let failure = result.run.failure.expect("refused");
+    assert!(failure.reason.contains("at most 100000 frames"), "{}", failure.reason);
 }
 
 #[test]

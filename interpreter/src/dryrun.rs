@@ -84,7 +84,8 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
     let success = run.failure.is_none()
         && run.recovered == 0
         && world.placements.iter().all(|p| p.within_tolerance)
-        && world.picks.iter().all(|p| p.held);
+        && world.picks.iter().all(|p| p.held)
+        && world.sorted.iter().all(|s| s.correct);
     let mut warnings = Vec::new();
     for (arm, fraction) in &run.reach_used {
         if *fraction > 0.95 {

@@ -20,8 +20,8 @@ fn lock(world: &Shared) -> MutexGuard<'_, World> {
 }
 
 async fn take(seconds: f64) {
-    if seconds > 0.0 && seconds.is_finite() {
-        tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    if let Ok(duration) = Duration::try_from_secs_f64(seconds) {
+        tokio::time::sleep(duration).await;
     }
 }
 
@@ -222,6 +222,9 @@ impl Gripper for SimGripper {
                         let known = world.lab.bins.iter().any(|b| b.entries.iter().any(|(l, _)| *l == label));
                         let correct = if known { bin == label } else { bin == REJECT_BIN };
                         world.report.sorted.push(Sorted { label, bin, correct });
+                    } else {
+                        // Let go away from every bin: the part is lost, not sorted.
+                        world.report.sorted.push(Sorted { label, bin: String::new(), correct: false });
                     }
                 }
             }
@@ -467,6 +470,9 @@ impl Instrument for SimInstrument {
             let Some(action) = world.lab.station(&self.station).and_then(|s| s.action(name)).map(|a| a.duration) else {
                 return Err(DriverError::Unsupported { device: self.station.clone(), what: format!("the action `{name}`") });
             };
+            if name == "receive" && !world.receiving.contains(&self.station) {
+                world.receiving.push(self.station.clone());
+            }
             action
         };
         take(seconds).await;

@@ -126,6 +126,9 @@ pub struct World {
     pub targets: Vec<Point3<f64>>,
     pub taken: Vec<bool>,
     pub scanner_at: Option<usize>,
+    /// Stations whose `receive` action ran and that wait for their plate: the next plate
+    /// released is judged at the first of them, wherever it is released.
+    pub receiving: Vec<String>,
     pub report: SimReport,
 }
 
@@ -172,6 +175,7 @@ impl World {
             targets: Vec::new(),
             taken: Vec::new(),
             scanner_at: None,
+            receiving: Vec::new(),
             report: SimReport::default(),
         };
         world.lay_out_parts();
@@ -360,19 +364,26 @@ impl World {
         Some(self.world_from_inst(station)? * inst_from_marker(model))
     }
 
-    /// Judges a release at the arm's current pose: at a station's handover it is a placement.
+    /// Judges a release at the arm's current pose. A station that waits for a plate (its
+    /// `receive` ran) takes it, so the release is judged at its handover however far from it the
+    /// plate is let go; otherwise a release within 200 mm of a station's handover is a placement
+    /// there, and anything else (a rack, a shelf) is not judged.
     pub fn judge_release(&mut self, arm: &str) {
         let Some(state) = self.arms.get(arm) else { return };
         let world_from_tool = self.world_from_arm_base(arm) * state.pose;
+        let waiting = (!self.receiving.is_empty()).then(|| self.receiving.remove(0));
         let mut best: Option<(String, f64, f64, bool)> = None;
         for station in &self.lab.stations {
+            if waiting.as_ref().is_some_and(|w| *w != station.name) {
+                continue;
+            }
             let (Some(handover), Some(world_from_inst)) = (station.handover.as_ref(), self.world_from_inst(&station.name)) else {
                 continue;
             };
             let truth = world_from_inst * handover.isometry();
             let position = (truth.translation.vector - world_from_tool.translation.vector).norm();
             let angle = truth.rotation.angle_to(&world_from_tool.rotation).to_degrees();
-            if position > 200.0 {
+            if position > 200.0 && waiting.is_none() {
                 continue;
             }
             let tolerance = station.tolerance.clone().unwrap_or(crate::model::Tolerance { position: 1.5, angle: None });

@@ -26,10 +26,20 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use value::{from_plan, RtValue, Scope};
 
+/// The default step budget of a run ([`ExecOptions::max_steps`]).
+pub const MAX_STEPS: u64 = 20_000_000;
+/// The longest single `wait`, s (a year).
+const MAX_WAIT_S: f64 = 365.0 * 24.0 * 3600.0;
+/// The most frames one `measure` averages.
+const MAX_FRAMES: u64 = 100_000;
+
 #[derive(Clone, Debug)]
 pub struct ExecOptions {
     /// Iterations after which a `repeat until` is taken to be stuck.
     pub max_iterations: u64,
+    /// Step attempts after which a run is stopped: a `repeat` with an enormous count, or retries
+    /// without end, would otherwise never finish.
+    pub max_steps: u64,
     /// Probing speed, mm/s.
     pub probe_speed: f64,
     /// How far before a face a touch starts, mm.
@@ -54,6 +64,7 @@ impl Default for ExecOptions {
     fn default() -> ExecOptions {
         ExecOptions {
             max_iterations: 100_000,
+            max_steps: MAX_STEPS,
             probe_speed: 10.0,
             probe_approach: 10.0,
             approach: 50.0,
@@ -183,6 +194,8 @@ struct RunState {
     timeline: Vec<TimelineEntry>,
     logs: Vec<LogEntry>,
     steps: u64,
+    /// Step attempts begun, retries included, against `max_steps`.
+    attempts: u64,
     retries: u32,
     recovered: u32,
     recovered_failures: Vec<String>,
@@ -352,6 +365,18 @@ impl<'a> Executor<'a> {
         };
         let mut attempt = 0;
         loop {
+            {
+                let mut state = self.state();
+                state.attempts += 1;
+                if state.attempts > self.options.max_steps {
+                    drop(state);
+                    let error = ExecError::Eval(format!(
+                        "the run went past {} steps, so it was stopped: a loop this long is a mistake (or raise the limit)",
+                        self.options.max_steps
+                    ));
+                    return Err(self.fail(step, &error));
+                }
+            }
             let started = self.now();
             let outcome = self.step_once(step).await;
             if let Some(Ok(scripts)) = &self.scripts {
@@ -516,6 +541,10 @@ impl<'a> Executor<'a> {
                 }
             },
             StepKind::Wait { duration } => match self.eval(duration)? {
+                RtValue::Quantity { value, .. } if value > MAX_WAIT_S && value.is_finite() => Err(ExecError::Eval(format!(
+                    "cannot wait {} h: a single wait is at most a year",
+                    crate::units::format_float(value / 3600.0)
+                ))),
                 RtValue::Quantity { value, .. } if value >= 0.0 && value.is_finite() => {
                     tokio::time::sleep(std::time::Duration::from_secs_f64(value)).await;
                     Ok(())
@@ -818,6 +847,9 @@ impl<'a> Executor<'a> {
             other => return Err(ExecError::Eval(format!("`measure` reads a scanner's pose, not {}", other.describe()))),
         };
         let n = match self.eval(frames)? {
+            RtValue::Count(n) if n > MAX_FRAMES => {
+                return Err(ExecError::Eval(format!("`measure` takes at most {MAX_FRAMES} frames, not {n}")));
+            }
             RtValue::Count(n) if n > 0 => n,
             other => return Err(ExecError::Eval(format!("a number of frames is a positive count, not {}", other.describe()))),
         };
