@@ -368,6 +368,21 @@ fn deep_recursion_is_stopped_by_the_call_depth() {
 }
 
 #[test]
+fn the_deepest_call_depth_a_lab_may_allow_fits_in_a_small_thread_stack() {
+    // 256 nested calls, the most a lab may allow, on a thread with the 2 MiB stack that test
+    // threads and the Monte Carlo workers get: stopped by Rhai's limit, not by a stack overflow.
+    let deep = "script fn deep(n: count) -> count {\n  deep(n + 1)\n}";
+    std::thread::Builder::new()
+        .stack_size(2 << 20)
+        .spawn(move || stopped_in_check_and_run("call_depth: 256, operations: 100000000", deep, "deep(1)", "deeper than 256"))
+        .expect("a thread")
+        .join()
+        .expect("no overflow");
+    expect_codes("lab cell {\n  scripts sandbox { call_depth: 3000 }\n}\n", &["E0205"]);
+    expect_codes("lab cell {\n  scripts sandbox { memory_mb: 100000 }\n}\n", &["E0205"]);
+}
+
+#[test]
 fn unbounded_strings_arrays_and_maps_are_stopped_by_their_sizes() {
     let string = "script fn grow(n: count) -> text {\n  let s = \"x\";\n  loop { s += s; }\n  s\n}";
     stopped_in_check_and_run("string_size: 1000", string, "grow(1)", "a string longer than 1000 characters");

@@ -11,6 +11,11 @@ use labflow_grammar::{did_you_mean, Diagnostic, Span};
 use std::collections::HashMap;
 
 /// The predefined ArUco dictionaries (OpenCV's names without `DICT_`, in lower case).
+/// The deepest script call nesting a lab may allow (see `scripts { call_depth }`).
+pub const MAX_CALL_DEPTH: u64 = 256;
+/// The largest memory limit a lab may give its scripts, MiB.
+pub const MAX_MEMORY_MB: u64 = 4096;
+
 pub const ARUCO_DICTIONARIES: &[&str] = &[
     "4x4_50",
     "4x4_100",
@@ -398,12 +403,35 @@ impl LabBuilder<'_> {
                             None => default,
                         }
                     };
+                    // Each nested Rhai call takes native stack; deeper than this could overflow a
+                    // thread's stack (2 MiB by default) before Rhai's own limit stops it. So could
+                    // a memory limit larger than a machine has.
+                    let at_most = |this: &mut Self, name: &str, value: u64, max: u64, why: &str| -> u64 {
+                        if value > max {
+                            let span = contents.span(name).unwrap_or(entity.decl.name.span);
+                            this.diagnostics.push(
+                                Diagnostic::error("E0205", format!("`{name}` must be at most {max}, not {value}"), span, "too large")
+                                    .with_hint(why.to_string()),
+                            );
+                            return max;
+                        }
+                        value
+                    };
                     limits.operations = positive(self, "operations", defaults.operations);
-                    limits.call_depth = usize::try_from(positive(self, "call_depth", defaults.call_depth as u64)).unwrap_or(usize::MAX);
+                    let depth = positive(self, "call_depth", defaults.call_depth as u64);
+                    let depth = at_most(
+                        self,
+                        "call_depth",
+                        depth,
+                        MAX_CALL_DEPTH,
+                        "each nested call takes stack; deeper recursion could overflow it",
+                    );
+                    limits.call_depth = usize::try_from(depth).unwrap_or(usize::MAX);
                     limits.string_size = usize::try_from(positive(self, "string_size", defaults.string_size as u64)).unwrap_or(usize::MAX);
                     limits.array_size = usize::try_from(positive(self, "array_size", defaults.array_size as u64)).unwrap_or(usize::MAX);
                     limits.map_size = usize::try_from(positive(self, "map_size", defaults.map_size as u64)).unwrap_or(usize::MAX);
-                    limits.memory_mb = positive(self, "memory_mb", defaults.memory_mb);
+                    let memory = positive(self, "memory_mb", defaults.memory_mb);
+                    limits.memory_mb = at_most(self, "memory_mb", memory, MAX_MEMORY_MB, "a script needing more than this is a mistake");
                     if let Some(time) = contents.quantity("time") {
                         if time <= 0.0 {
                             let span = contents.span("time").unwrap_or(entity.decl.name.span);
