@@ -69,6 +69,8 @@ fn reparsed_statements_match_a_full_parse() {
                 parse(FileId(0), &new_text).unwrap_or_else(|d| panic!("round {round}: reparsed but a full parse fails: {}", d.message));
             assert!(incremental == full, "round {round}: the trees differ for the edit {insert:?} at {start}");
         } else {
+            // Declined edits leave the tree as it was, for the caller to keep.
+            assert!(incremental == module, "round {round}: a declined edit changed the tree");
             declined += 1;
         }
     }

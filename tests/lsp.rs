@@ -255,6 +255,38 @@ fn hover_definition_references_completion_symbols_formatting() {
 }
 
 #[test]
+fn completion_and_the_outline_keep_working_through_incremental_edits_that_break_the_parse() {
+    // An editor sends each keystroke as a ranged change. Deleting back to `goto ` one character
+    // at a time passes through texts that do not parse (`goto s on failure retry `).
+    let mut client = Client::start();
+    let text = std::fs::read_to_string("protocols/cmc.lab").expect("readable");
+    let uri = uri_of("protocols/cmc.lab");
+    client.notify("textDocument/didOpen", json!({ "textDocument": { "uri": uri, "languageId": "lab", "version": 1, "text": text } }));
+    client.diagnostics(&uri);
+    let doc = json!({ "uri": uri });
+    let line = text[..text.find("      goto s on failure retry 2").expect("present")].matches('\n').count();
+    let tail = "s on failure retry 2".len();
+    let mut saw_errors = false;
+    for (version, end) in (11..11 + tail).rev().enumerate() {
+        let range = json!({ "start": { "line": line, "character": end }, "end": { "line": line, "character": end + 1 } });
+        client.notify(
+            "textDocument/didChange",
+            json!({ "textDocument": { "uri": uri, "version": version + 2 }, "contentChanges": [{ "range": range, "text": "" }] }),
+        );
+        saw_errors |= !client.diagnostics(&uri).is_empty();
+    }
+    assert!(saw_errors, "some of the texts on the way do not parse");
+    let completion =
+        client.request("textDocument/completion", json!({ "textDocument": doc, "position": { "line": line, "character": 11 } }));
+    let stations: Vec<&str> = completion.as_array().into_iter().flatten().filter_map(|i| i["label"].as_str()).collect();
+    assert_eq!(stations, ["pipetting", "reader", "sealer"]);
+    let symbols = client.request("textDocument/documentSymbol", json!({ "textDocument": doc }));
+    let top: Vec<&str> = symbols.as_array().into_iter().flatten().filter_map(|s| s["name"].as_str()).collect();
+    assert_eq!(top, ["simo_lab", "cmc"]);
+    client.stop();
+}
+
+#[test]
 fn script_functions_show_their_signature_and_script_errors_their_place() {
     let mut client = Client::start();
     let text = std::fs::read_to_string("protocols/qr_sort.lab").expect("readable");

@@ -4,7 +4,8 @@
 //! statement (one without a body) and the statement's new text parses alone as one simple
 //! statement, the old tree is kept: the statement is replaced and every span after it shifts by
 //! the change in length. The result is the tree a full parse of the new text gives; a test
-//! checks that on many edits. Anything else returns `None` and the caller parses everything.
+//! checks that on many edits. Anything else returns `false`, leaving the tree as it was, and the
+//! caller parses everything.
 //!
 //! No statement starts with an operator, a dot, a bracket or `else`, so a simple statement that
 //! parses alone cannot have parsed differently next to its neighbours.
@@ -13,7 +14,8 @@ use crate::ast::*;
 use crate::span::Span;
 
 /// Tries to update `module` (parsed from `old_text`) for an edit that replaced
-/// `old_text[start..old_end]` and produced `new_text`. Returns whether it could.
+/// `old_text[start..old_end]` and produced `new_text`. Returns whether it could; when it could
+/// not, `module` is unchanged.
 pub fn reparse(module: &mut Module, old_text: &str, new_text: &str, start: usize, old_end: usize) -> bool {
     let (Ok(new_len), Ok(old_len)) = (i64::try_from(new_text.len()), i64::try_from(old_text.len())) else { return false };
     let delta = new_len - old_len;
@@ -27,8 +29,14 @@ pub fn reparse(module: &mut Module, old_text: &str, new_text: &str, start: usize
     if has_body(&replacement.kind) || replacement.recover.is_some() || replacement.span.start != stmt_start {
         return false;
     }
+    // Nothing has changed yet, and nothing changes unless the edit is taken: a caller may keep
+    // the tree when this returns false.
+    if find_simple_statement(module, stmt_start as usize, stmt_start as usize).map(|s| s.span.start) != Some(stmt_start) {
+        return false;
+    }
     // Everything from the old statement's end on moves by the change in length; then the old
-    // statement (now spanning the new text) is replaced by the new one.
+    // statement (now spanning the new text) is replaced by the new one; its start did not move,
+    // so it is found again.
     shift_from(module, stmt_end, delta);
     match find_simple_statement(module, stmt_start as usize, stmt_start as usize) {
         Some(stmt) if stmt.span.start == stmt_start => {

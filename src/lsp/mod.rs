@@ -105,6 +105,13 @@ impl Document {
         let analysis = self.analysis.as_mut()?;
         analysis.loaded.modules.first_mut()?.ast.take()
     }
+
+    /// Gives back a tree [`Document::take_tree`] took and the edit did not change.
+    fn put_tree(&mut self, tree: labflow_grammar::ast::Module) {
+        if let Some(module) = self.analysis.as_mut().and_then(|a| a.loaded.modules.first_mut()) {
+            module.ast = Some(tree);
+        }
+    }
 }
 
 pub(crate) struct Server {
@@ -189,9 +196,17 @@ impl Server {
                     }
                 }
                 // One edit inside one statement: reparse that statement, keep the rest of the tree.
+                // When the statement does not reparse on its own (say it is half typed), the old
+                // tree goes back into the old analysis, so that it can stay the last good one
+                // that completion, hover and the outline read while the text does not parse.
                 let tree = match (single_range, edited) {
                     (true, Some((start, end))) => doc.take_tree().and_then(|mut tree| {
-                        labflow_grammar::incremental::reparse(&mut tree, &old_text, &doc.text, start, end).then_some(tree)
+                        if labflow_grammar::incremental::reparse(&mut tree, &old_text, &doc.text, start, end) {
+                            Some(tree)
+                        } else {
+                            doc.put_tree(tree);
+                            None
+                        }
                     }),
                     _ => None,
                 };
