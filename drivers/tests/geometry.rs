@@ -133,23 +133,28 @@ fn noiseless_touches_recover_the_true_pose_for_any_rotation_and_point_order() {
 fn nominal_normals_and_corner_do_not_depend_on_the_listed_order() {
     let reference = layout_24();
     let mut rng = ChaCha8Rng::seed_from_u64(2);
-    let mut compared = 0;
     for _ in 0..20 {
         let mut faces = reference.faces().clone();
         for face in &mut faces {
             face.shuffle(&mut rng);
         }
-        // A shuffle of the 24-point layout can put three collinear top points first, which the
-        // six-point construction rightly refuses; only orders it accepts are compared.
-        let Ok(layout) = TouchLayout::new(faces) else { continue };
+        // Every order is accepted, even one that puts three collinear top points first.
+        let layout = TouchLayout::new(faces).expect("any order of a valid layout is valid");
         for (a, b) in layout.nominal_normals().iter().zip(reference.nominal_normals().iter()) {
             assert!((a.into_inner() - b.into_inner()).norm() < 1e-12);
         }
         let (dp, da) = pose_error(&layout.marker_from_inst(), &reference.marker_from_inst());
         assert!(dp < 1e-12 && da < 1e-12);
-        compared += 1;
     }
-    assert!(compared >= 10, "only {compared} of 20 shuffles were accepted");
+    // Three collinear points listed first, then one off their line: a valid top face.
+    let [_, front, side] = example_faces();
+    let top = vec![p(10.0, 10.0, 0.0), p(30.0, 10.0, 0.0), p(50.0, 10.0, 0.0), p(30.0, 50.0, 0.0)];
+    let mut reordered = top.clone();
+    reordered.rotate_left(1);
+    let first = TouchLayout::new([top, front.clone(), side.clone()]).expect("valid in this order");
+    let second = TouchLayout::new([reordered, front, side]).expect("and in this one");
+    assert_eq!(first.nominal_normals(), second.nominal_normals());
+    assert!(pose_error(&first.marker_from_inst(), &second.marker_from_inst()).0 < 1e-12);
     let layout = example_layout();
     assert!((layout.marker_from_inst().translation.vector - Vector3::new(65.0, -5.0, 0.0)).norm() < 1e-12);
 }

@@ -49,14 +49,16 @@ pub struct TouchLayout {
 }
 
 impl TouchLayout {
-    /// Validates and stores a layout: face 0 needs at least three points whose first three are not
-    /// collinear, face 1 at least two whose first two are not aligned with face 0's normal (which
-    /// would make face 1 parallel to face 0), face 2 at least one. Every coordinate must be finite,
-    /// and each face must have the other faces' points clearly on one side of it, because that side
-    /// is what defines "inside".
+    /// Validates and stores a layout: face 0 needs at least three points that are not all
+    /// collinear, face 1 at least two that do not all line up with face 0's normal (which would
+    /// make face 1 parallel to face 0), face 2 at least one. Every coordinate must be finite, and
+    /// each face must have the other faces' points clearly on one side of it, because that side is
+    /// what defines "inside". The nominal planes are fitted to all of each face's points (with
+    /// 3 + 2 + 1 points, the six-point planes), so neither the verdict nor the planes depend on the
+    /// order the points are listed in.
     pub fn new(faces: [Vec<Point3<f64>>; 3]) -> Result<TouchLayout, GeometryError> {
         check_points(&faces)?;
-        let Planes { mut normals, mut offsets } = six_point_planes(&faces)?;
+        let Planes { mut normals, mut offsets } = fitted_planes(&faces)?;
         let extent = extent(&faces);
         for k in 0..3 {
             // The other faces' points are on the instrument, so they are inside this face's plane;
@@ -368,6 +370,15 @@ fn six_point_planes(faces: &[Vec<Point3<f64>>; 3]) -> Result<Planes, GeometryErr
     let n3 = Unit::new_normalize(n1.cross(&n2));
     let s = faces[2][0];
     Ok(Planes { normals: [n1, n2, n3], offsets: [n1.dot(&p1.coords), n2.dot(&q1.coords), n3.dot(&s.coords)] })
+}
+
+/// The three mutually perpendicular planes of [`initial_normals`] through each face's centroid.
+fn fitted_planes(faces: &[Vec<Point3<f64>>; 3]) -> Result<Planes, GeometryError> {
+    let centroids = faces.each_ref().map(|face| centroid(face));
+    let scatters = [0, 1, 2].map(|k| scatter(&faces[k], &centroids[k]));
+    let normals = initial_normals(&scatters)?;
+    let offsets = [0, 1, 2].map(|k| normals[k].dot(&centroids[k].coords));
+    Ok(Planes { normals, offsets })
 }
 
 /// The largest distance of any point from the centroid of all points: the layout's length scale.
