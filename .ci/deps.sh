@@ -5,7 +5,22 @@
 #   libopencv-dev clang libclang-dev   the vision crate (OpenCV 4.6 with contrib; the opencv crate
 #                                      generates its bindings with libclang)
 #   neovim                             the end-to-end test with a real editor as the LSP client
+# and the toolchain's rustfmt and clippy components (`make test` lints with them), through rustup
+# when they are missing.
 set -euo pipefail
+
+components=()
+cargo fmt --version >/dev/null 2>&1 || components+=(rustfmt)
+cargo clippy --version >/dev/null 2>&1 || components+=(clippy)
+if ((${#components[@]} > 0)); then
+  if command -v rustup >/dev/null 2>&1; then
+    echo "adding toolchain components: ${components[*]}"
+    rustup component add "${components[@]}"
+  else
+    echo "missing ${components[*]}, and no rustup to add them with: install them with the toolchain" >&2
+    exit 1
+  fi
+fi
 
 needs=(libopencv-dev clang libclang-dev neovim)
 
