@@ -66,4 +66,6 @@ pub enum LimitViolation {
     NotFinite { arm: String },
     #[error("`{arm}`: a probe travel of {travel:.1} mm is outside (0, {limit:.1}] mm")]
     BadTravel { arm: String, travel: f64, limit: f64 },
+    #[error("`{arm}`: a contact force of {force:.1} N is outside (0, {limit:.1}] N")]
+    BadForce { arm: String, force: f64, limit: f64 },
 }

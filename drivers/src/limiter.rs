@@ -12,7 +12,8 @@ use nalgebra::{Point3, Unit, Vector3};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
-/// An arm's limits: a spherical shell around its base origin, a top speed, the longest probe move.
+/// An arm's limits: a spherical shell around its base origin, a top speed, the longest probe move,
+/// the largest contact force.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Limits {
     pub arm: String,
@@ -23,10 +24,15 @@ pub struct Limits {
     pub max_speed: f64,
     /// mm
     pub max_probe_travel: f64,
+    /// N: the most a guarded move may press before it counts as contact.
+    pub max_force: f64,
 }
 
 /// Speed used when neither the cell nor the model gives a limit: a cautious collaborative speed.
 pub const DEFAULT_MAX_SPEED: f64 = 250.0;
+/// Contact force allowed when the cell gives no `max_force`: well under the 140 N that ISO/TS
+/// 15066 allows a collaborative robot to press on a hand.
+pub const DEFAULT_MAX_FORCE: f64 = 20.0;
 
 impl Limits {
     pub fn from_model(arm: &model::Arm) -> Limits {
@@ -36,6 +42,7 @@ impl Limits {
             min_reach: arm.min_reach,
             max_speed: arm.max_speed.unwrap_or(DEFAULT_MAX_SPEED),
             max_probe_travel: 100.0,
+            max_force: arm.max_force.unwrap_or(DEFAULT_MAX_FORCE),
         }
     }
 
@@ -139,7 +146,11 @@ impl<T: TouchProbe + ?Sized> TouchProbe for Limited<T> {
         direction: &Unit<Vector3<f64>>,
         travel: f64,
         speed: f64,
+        force: f64,
     ) -> Result<Point3<f64>, DriverError> {
+        if !(force.is_finite() && force > 0.0 && force <= self.limits.max_force) {
+            return Err(self.refuse(LimitViolation::BadForce { arm: self.limits.arm.clone(), force, limit: self.limits.max_force }));
+        }
         if !(travel.is_finite() && travel > 0.0 && travel <= self.limits.max_probe_travel) {
             return Err(self.refuse(LimitViolation::BadTravel {
                 arm: self.limits.arm.clone(),
@@ -151,6 +162,6 @@ impl<T: TouchProbe + ?Sized> TouchProbe for Limited<T> {
         self.limits.check_position(start).map_err(|v| self.refuse(v))?;
         let end = start + direction.into_inner() * travel;
         self.limits.check_position(&end).map_err(|v| self.refuse(v))?;
-        self.inner.guarded_move(start, direction, travel, speed).await
+        self.inner.guarded_move(start, direction, travel, speed, force).await
     }
 }

@@ -82,14 +82,15 @@ pub trait Vision: Send + Sync {
 #[async_trait]
 pub trait TouchProbe: Send + Sync {
     /// Moves the probe's tip centre from `start` along `direction` (both in the arm's base frame)
-    /// by at most `travel` mm at `speed` mm/s until contact, and returns the tip centre at contact
-    /// (where the probe's velocity reached zero).
+    /// by at most `travel` mm at `speed` mm/s until the contact force reaches `force` N, and
+    /// returns the tip centre at contact (where the probe's velocity reached zero).
     async fn guarded_move(
         &self,
         start: &Point3<f64>,
         direction: &Unit<Vector3<f64>>,
         travel: f64,
         speed: f64,
+        force: f64,
     ) -> Result<Point3<f64>, DriverError>;
 }
 

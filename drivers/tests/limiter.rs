@@ -44,6 +44,7 @@ impl TouchProbe for Recorder {
         _direction: &Unit<Vector3<f64>>,
         travel: f64,
         _speed: f64,
+        _force: f64,
     ) -> Result<Point3<f64>, DriverError> {
         self.commands.lock().unwrap().push(format!("touch from {:?} over {travel}", start.coords.as_slice()));
         Ok(*start)
@@ -51,7 +52,7 @@ impl TouchProbe for Recorder {
 }
 
 fn limits() -> Limits {
-    Limits { arm: "ur".to_string(), reach: 850.0, min_reach: 100.0, max_speed: 250.0, max_probe_travel: 50.0 }
+    Limits { arm: "ur".to_string(), reach: 850.0, min_reach: 100.0, max_speed: 250.0, max_probe_travel: 50.0, max_force: 20.0 }
 }
 
 fn block<F: std::future::Future>(f: F) -> F::Output {
@@ -96,12 +97,20 @@ fn probe_moves_are_checked_at_both_ends_and_in_length() {
     let recorder = Arc::new(Recorder::default());
     let probe = Limited::new(recorder.clone() as Arc<dyn TouchProbe>, limits());
     let down = Unit::new_normalize(Vector3::new(0.0, 0.0, -1.0));
-    block(probe.guarded_move(&Point3::new(600.0, 0.0, 100.0), &down, 30.0, 10.0)).unwrap();
+    block(probe.guarded_move(&Point3::new(600.0, 0.0, 100.0), &down, 30.0, 10.0, 5.0)).unwrap();
     // Ends beyond the reach: 845 mm out, then 30 mm further out.
     let out = Unit::new_normalize(Vector3::new(1.0, 0.0, 0.0));
-    assert!(block(probe.guarded_move(&Point3::new(845.0, 0.0, 0.0), &out, 30.0, 10.0)).is_err());
+    assert!(block(probe.guarded_move(&Point3::new(845.0, 0.0, 0.0), &out, 30.0, 10.0, 5.0)).is_err());
     // Longer than the probe may travel.
-    assert!(block(probe.guarded_move(&Point3::new(600.0, 0.0, 100.0), &down, 80.0, 10.0)).is_err());
+    assert!(block(probe.guarded_move(&Point3::new(600.0, 0.0, 100.0), &down, 80.0, 10.0, 5.0)).is_err());
+    // Pressing harder than the arm's force limit, or with a force that is no force.
+    assert!(matches!(
+        block(probe.guarded_move(&Point3::new(600.0, 0.0, 100.0), &down, 30.0, 10.0, 25.0)),
+        Err(DriverError::Limit(LimitViolation::BadForce { .. }))
+    ));
+    for force in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        assert!(block(probe.guarded_move(&Point3::new(600.0, 0.0, 100.0), &down, 30.0, 10.0, force)).is_err(), "{force}");
+    }
     assert_eq!(recorder.commands.lock().unwrap().len(), 1);
-    assert_eq!(probe.refused(), 2);
+    assert_eq!(probe.refused(), 7);
 }

@@ -258,6 +258,7 @@ impl TouchProbe for SimProbe {
         direction: &Unit<Vector3<f64>>,
         travel: f64,
         speed: f64,
+        _force: f64,
     ) -> Result<Point3<f64>, DriverError> {
         let (result, seconds) = {
             let mut world = lock(&self.world);

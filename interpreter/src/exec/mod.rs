@@ -42,6 +42,8 @@ pub struct ExecOptions {
     pub max_steps: u64,
     /// Probing speed, mm/s.
     pub probe_speed: f64,
+    /// Contact force at which a guarded move stops, N.
+    pub probe_force: f64,
     /// How far before a face a touch starts, mm.
     pub probe_approach: f64,
     /// How far above a pick or place the arm approaches from, mm.
@@ -66,6 +68,7 @@ impl Default for ExecOptions {
             max_iterations: 100_000,
             max_steps: MAX_STEPS,
             probe_speed: 10.0,
+            probe_force: 5.0,
             probe_approach: 10.0,
             approach: 50.0,
             frame_rate: 30.0,
@@ -804,7 +807,8 @@ impl<'a> Executor<'a> {
         for target in layout.probe_targets(world_from_marker, tip_radius, approach) {
             let start = base_from_world * target.start;
             let direction = nalgebra::Unit::new_normalize(base_from_world.rotation * target.direction.into_inner());
-            let contact = probe.guarded_move(&start, &direction, 3.0 * approach, self.options.probe_speed).await?;
+            let contact =
+                probe.guarded_move(&start, &direction, 3.0 * approach, self.options.probe_speed, self.options.probe_force).await?;
             if let Some(face) = touches.faces.get_mut(target.face) {
                 face.push(base_from_world.inverse() * contact);
             }
