@@ -342,7 +342,7 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
             eprintln!("error: --touch-noise takes a standard deviation of 0 to 100 mm, not {sigma}");
             return EXIT_USAGE;
         }
-        options.sim.touch_sigma_mm = sigma;
+        options.sim.touch_sigma_mm = Some(sigma);
     }
     if let Some(strategy) = &request.strategy {
         options.exec.strategy = Some(match strategy.replace(' ', "").as_str() {

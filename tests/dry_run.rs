@@ -88,6 +88,26 @@ fn a_plate_let_go_away_from_the_instrument_that_waits_for_it_is_a_failed_placeme
 }
 
 #[test]
+fn the_simulated_probe_has_the_noise_its_declaration_gives() {
+    let source = std::fs::read_to_string("protocols/cmc.lab").expect("readable");
+    let noisy = source.replacen("tool: probe { tip: 10 mm, stem: 30 mm }", "tool: probe { tip: 10 mm, stem: 30 mm, noise: 1 mm }", 1);
+    assert_ne!(noisy, source);
+    let mean = |plan: &Plan, touch: Option<f64>| {
+        let mut options = DryRunOptions::default();
+        options.sim.touch_sigma_mm = touch;
+        let mc = monte_carlo(plan, &options, 20, 2, &|_| {});
+        mc.stations.values().map(|s| s.mean_mm * s.placements as f64).sum::<f64>() / mc.placements.max(1) as f64
+    };
+    let (quiet, loud) = (plan_file("protocols/cmc.lab"), plan_source(&noisy));
+    let (default, declared) = (mean(&quiet, None), mean(&loud, None));
+    // Ten times the contact noise: the fit's share of the error grows well past everything else.
+    assert!(declared > 2.0 * default, "declared 1 mm: {declared:.2} mm, default 0.1 mm: {default:.2} mm");
+    // The simulator's own figure, when given, overrides the declaration.
+    let overridden = mean(&loud, Some(0.1));
+    assert!((overridden - default).abs() < 0.2 * default, "{overridden:.2} against {default:.2}");
+}
+
+#[test]
 fn parts_in_the_wrong_bin_fail_the_run() {
     let source = std::fs::read_to_string("protocols/qr_sort.lab").expect("readable");
     let wrong = source.replacen("drop[bin_for(item.label)]", "drop[\"A\"]", 1);

@@ -19,8 +19,9 @@ pub struct SimConfig {
     /// The error of a marker pose from the camera: ±mm per axis, ±deg per axis.
     pub marker_mm: f64,
     pub marker_deg: f64,
-    /// Standard deviation of a touch contact, mm.
-    pub touch_sigma_mm: f64,
+    /// Standard deviation of a touch contact, mm; `None` uses each probe's declared `noise` (the
+    /// figure the checker's W0308 prediction uses too).
+    pub touch_sigma_mm: Option<f64>,
     /// Standard deviation of where an arm ends up, mm (repeatability).
     pub arm_sigma_mm: f64,
     /// How far each arm's true mount is from its declared one: ±mm per axis (the cell's
@@ -59,7 +60,7 @@ impl Default for SimConfig {
             docking_deg: 0.5,
             marker_mm: 4.0,
             marker_deg: 1.0,
-            touch_sigma_mm: 0.1,
+            touch_sigma_mm: None,
             arm_sigma_mm: 0.05,
             mount_mm: 0.5,
             qr_pixel_sigma: 0.5,

@@ -247,6 +247,8 @@ pub struct SimProbe {
     pub arm: String,
     /// Tip radius, mm.
     pub tip_radius: f64,
+    /// The probe's declared contact noise (σ, mm), unless the simulator's config overrides it.
+    pub noise: f64,
     pub world: Shared,
 }
 
@@ -294,7 +296,7 @@ impl TouchProbe for SimProbe {
             }
             match best {
                 Some((s, contact)) if !world.fault(FaultKind::NoContact) => {
-                    let sigma = world.config.touch_sigma_mm;
+                    let sigma = world.config.touch_sigma_mm.unwrap_or(self.noise);
                     let noisy = contact + world.normal_vector(sigma);
                     (Ok(base.inverse() * noisy), s / speed.max(1e-6) + 1.0)
                 }

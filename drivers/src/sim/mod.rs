@@ -38,8 +38,8 @@ impl SimLab {
             if arm.gripper.is_some() {
                 devices.grippers.insert(arm.name.clone(), Arc::new(SimGripper { arm: arm.name.clone(), world: world.clone() }));
             }
-            if let Some(Tool::Probe { tip, .. }) = &arm.tool {
-                let probe = SimProbe { arm: arm.name.clone(), tip_radius: tip / 2.0, world: world.clone() };
+            if let Some(Tool::Probe { tip, noise, .. }) = &arm.tool {
+                let probe = SimProbe { arm: arm.name.clone(), tip_radius: tip / 2.0, noise: *noise, world: world.clone() };
                 devices.add_probe(&arm.name, Arc::new(probe), limits);
             }
         }
