@@ -462,6 +462,13 @@ fn random_is_seeded_and_never_run_at_check_time() {
     assert_ne!(a, c);
     let values: Vec<f64> = a[0].split(' ').map(|v| v.parse().expect("a number")).collect();
     assert!(values.iter().all(|v| (0.0..1.0).contains(v)) && values[0] != values[1], "{values:?}");
+    // A function pointer can reach `random()` under any spelling: such a call is not run at
+    // check time either, so the seed still decides it.
+    let hidden = format!(
+        "{CELL}script fn jitter(k: number) -> number {{ call(Fn(\"ran\" + \"dom\")) * k }}\nprotocol p() {{\n  log jitter(1.0)\n}}\n"
+    );
+    let hidden_plan = self::plan(&hidden);
+    assert_ne!(logs(&run(&hidden_plan, 1)), logs(&run(&hidden_plan, 2)));
 }
 
 #[test]

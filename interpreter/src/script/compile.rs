@@ -372,9 +372,12 @@ fn native_functions(engine: &Engine) -> HashMap<String, BTreeSet<usize>> {
     out
 }
 
-/// Functions that reach `random()`.
+/// Functions that reach `random()`, or may: a function pointer (`Fn("ran" + "dom")`) can name any
+/// function, so whatever makes or calls one is impure too.
 fn impure(calls_of: &HashMap<String, HashSet<String>>) -> HashSet<String> {
-    let mut impure: HashSet<String> = calls_of.iter().filter(|(_, c)| c.contains("random")).map(|(n, _)| n.clone()).collect();
+    const DYNAMIC: [&str; 4] = ["random", "Fn", "call", "curry"];
+    let mut impure: HashSet<String> =
+        calls_of.iter().filter(|(_, c)| DYNAMIC.iter().any(|d| c.contains(*d))).map(|(n, _)| n.clone()).collect();
     loop {
         let before = impure.len();
         for (name, calls) in calls_of {
