@@ -109,6 +109,10 @@ struct PoseJson {
 
 impl PoseJson {
     fn isometry(&self, what: &str) -> Result<Isometry3<f64>, String> {
+        // A tool or a marker 100 m away is a typo (or metres where millimetres belong).
+        if [self.x, self.y, self.z].iter().any(|v| v.abs() > 100_000.0) {
+            return Err(format!("{what}: a coordinate beyond 100,000 mm (x, y and z are millimetres)"));
+        }
         let translation = Translation3::new(self.x, self.y, self.z);
         let euler = [self.roll, self.pitch, self.yaw];
         let quaternion = [self.qw, self.qx, self.qy, self.qz];

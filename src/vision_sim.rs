@@ -27,12 +27,14 @@ use std::time::Duration;
 /// for its resolution (1920 × 1080 by default) with a focal length of 0.45 image widths (about
 /// 96° across: a table camera 18 cm above the parts sees 40 × 22 cm) and a little barrel distortion.
 pub fn camera_model(camera: &Camera, base: &Path) -> Result<(CameraModel, String), String> {
+    let mut missing = String::new();
     if let Some(file) = &camera.intrinsics {
         let path = base.join(file);
         if path.exists() {
             let model = CameraModel::load(&path).map_err(|e| format!("camera `{}`: {}: {e}", camera.name, path.display()))?;
             return Ok((model, format!("calibration {}", path.display())));
         }
+        missing = format!(" (its calibration {} does not exist yet; `labflow calibrate camera` writes it)", path.display());
     }
     let (width, height) = camera.resolution.unwrap_or((1920, 1080));
     let f = 0.45 * f64::from(width);
@@ -40,7 +42,7 @@ pub fn camera_model(camera: &Camera, base: &Path) -> Result<(CameraModel, String
     model.k1 = -0.05;
     model.k2 = 0.01;
     model.validate().map_err(|e| format!("camera `{}`: {e}", camera.name))?;
-    Ok((model, format!("default model {width} × {height}, f = {f} px")))
+    Ok((model, format!("default model {width} × {height}, f = {f} px{missing}")))
 }
 
 /// The language writes AprilTag dictionaries as `36h11`; OpenCV's names are `apriltag_36h11`.
@@ -159,6 +161,11 @@ pub fn customizer(lab: &Lab, base: &Path) -> Result<(SimCustomizer, Vec<String>)
             continue;
         }
         homographies.push((zone.name.clone(), zone_homography(model, camera, &zone.observe, zone.pick_z)?));
+        notes.push(format!(
+            "zone `{}`: pixel → table homography from the camera model at the observation pose{}",
+            zone.name,
+            if zone.homography.is_some() { " (the simulated table's own, in place of the zone's calibration file)" } else { "" }
+        ));
     }
     let hook = move |sim: &mut SimLab| {
         let seed = sim.world.lock().unwrap_or_else(|p| p.into_inner()).config.seed;

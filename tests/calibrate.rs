@@ -219,6 +219,12 @@ fn calibrate_hand_eye_recovers_the_camera_mount() {
     assert_eq!(labflow(&["calibrate", "hand-eye", arg(&file)]).status.code(), Some(1));
     std::fs::write(&file, "[{\"tool\": {\"x\": 1}}]").expect("writes");
     assert_eq!(labflow(&["calibrate", "hand-eye", arg(&file)]).status.code(), Some(2));
+    // A coordinate no cell has is refused before it can overflow the fit.
+    std::fs::write(&file, "[{\"tool\": {\"x\": 1e308, \"y\": 0, \"z\": 0}, \"marker\": {\"x\": 0, \"y\": 0, \"z\": 300}}]")
+        .expect("writes");
+    let out = labflow(&["calibrate", "hand-eye", arg(&file)]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("100,000 mm"), "{}", text(&out.stderr));
 }
 
 #[test]

@@ -416,12 +416,20 @@ pub fn parse_point_pairs_csv(text: &str) -> Result<Vec<PointPair>, VisionError> 
             if !value.is_finite() {
                 return Err(err(line, format!("`{cell}` is not a finite number")));
             }
+            // Pixels of any real sensor and table points within 100 m; beyond that the number is
+            // a typo, and squaring it in the fit would overflow.
+            if value.abs() > MAX_COORDINATE {
+                return Err(err(line, format!("`{cell}` is larger than {MAX_COORDINATE} (pixels or mm)")));
+            }
             values[slot] = value;
         }
         pairs.push(PointPair::new(values[0], values[1], values[2], values[3]));
     }
     Ok(pairs)
 }
+
+/// The largest coordinate a point-pair file may hold (pixels or mm).
+pub const MAX_COORDINATE: f64 = 100_000.0;
 
 /// Reads point pairs from a CSV file (see [`parse_point_pairs_csv`]).
 pub fn read_point_pairs_csv(path: impl AsRef<Path>) -> Result<Vec<PointPair>, VisionError> {

@@ -194,6 +194,7 @@ fn point_pairs_are_read_from_csv() {
         ("u,v,x,y\n1,2,3\n", "line 2"),
         ("u,v,x,y\n1,2,3,4\n1,2,three,4\n", "line 3"),
         ("u,v,x,y\n1,2,NaN,4\n", "finite"),
+        ("u,v,x,y\n1e308,2,3,4\n", "larger than"),
     ];
     for (text, expected) in bad {
         match parse_point_pairs_csv(text) {
