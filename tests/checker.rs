@@ -366,6 +366,12 @@ fn a_parse_error_is_one_diagnostic_in_words() {
     assert_eq!(d.message, "expected `with` or an operator, found `wth`");
     assert_eq!(d.hint.as_deref(), Some("did you mean `with`?"));
     assert!(!d.message.contains("Rule") && !d.message.contains("positives"));
+    // With nothing to name as expected, the message names the next token, not blank space.
+    let source = "protocol p() {\n  pick from with r1\n}\n";
+    let checked = labflow_interpreter::check("t.lab", source, None, &NoFiles);
+    let d = &checked.diagnostics[0];
+    assert_eq!(d.message, "unexpected `with`");
+    assert_eq!(d.primary.span.start as usize, source.find("with").expect("present"));
 }
 
 #[test]

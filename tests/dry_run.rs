@@ -371,7 +371,7 @@ fn absurd_waits_and_frame_counts_are_errors_not_panics_or_hangs() {
 
 #[test]
 fn a_cancelled_run_stops_every_device() {
-    let plan = plan_source(&format!("{TWO_ARMS}\nprotocol p() {{\n  wait 1 h\n  move a to pose(x: 400 mm, z: 300 mm) in world\n}}"));
+    let plan = plan_source(&plan_text());
     let cancel = std::sync::Arc::new(tokio::sync::Notify::new());
     let mut options = DryRunOptions::default();
     options.exec.cancel = Some(cancel.clone());
@@ -382,6 +382,15 @@ fn a_cancelled_run_stops_every_device() {
     assert_eq!(failure.failure, "cancelled");
     assert!(result.run.duration < 1.0, "the hour's wait was not waited: {}", result.run.duration);
     assert!(result.run.timeline.iter().all(|e| e.kind != "move"));
+    // It says where it stopped, and both arms were told to stop.
+    assert_eq!((failure.kind, failure.location.line), ("wait", line_of(&plan_text(), "wait 1 h")));
+    let mut stopped = result.world.stopped.clone();
+    stopped.sort();
+    assert_eq!(stopped, ["a", "b"]);
+}
+
+fn plan_text() -> String {
+    format!("{TWO_ARMS}\nprotocol p() {{\n  wait 1 h\n  move a to pose(x: 400 mm, z: 300 mm) in world\n}}")
 }
 
 #[test]

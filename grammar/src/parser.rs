@@ -161,6 +161,12 @@ fn syntax_error(file: FileId, source: &str) -> Diagnostic {
         expected.retain(|e| !matches!(e, Expected::Name | Expected::Number));
     }
     let expected = summarize(expected);
+    // With nothing to say was expected, point at the next token rather than at blank space.
+    let position = if expected.is_empty() {
+        position + source[position..].bytes().take_while(|b| *b == b' ' || *b == b'\t').count()
+    } else {
+        position
+    };
     let found = found_at(source, position);
     let span = Span::new(file, position, position + found.len().max(1).min(source.len() - position));
     let found_words = if found.is_empty() { "end of file".to_string() } else { format!("`{found}`") };

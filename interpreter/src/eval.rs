@@ -1048,7 +1048,7 @@ impl Eval<'_> {
             (Ty::Quantity(d), _) => {
                 self.diagnostics.push(Diagnostic::error(
                     "E0202",
-                    format!("{what} is a {}, but this is a {}", dim.name(), d.name()),
+                    format!("{what} must be a {}, but this is a {}", dim.name(), d.name()),
                     span,
                     format!("a {}", d.name()),
                 ));
@@ -1057,7 +1057,7 @@ impl Eval<'_> {
             (other, _) => {
                 self.diagnostics.push(Diagnostic::error(
                     "E0201",
-                    format!("{what} is a {}, not a {other}", dim.name()),
+                    format!("{what} must be a {}, not a {other}", dim.name()),
                     span,
                     format!("a {other}"),
                 ));

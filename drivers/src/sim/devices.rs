@@ -110,6 +110,7 @@ impl Arm for SimArm {
     }
 
     async fn stop(&self) -> Result<(), DriverError> {
+        lock(&self.world).report.stopped.push(self.name.clone());
         Ok(())
     }
 }
@@ -450,6 +451,7 @@ impl MobileBase for SimBase {
     }
 
     async fn stop(&self) -> Result<(), DriverError> {
+        lock(&self.world).report.stopped.push(self.name.clone());
         Ok(())
     }
 }
@@ -483,6 +485,7 @@ impl Instrument for SimInstrument {
     }
 
     async fn stop(&self) -> Result<(), DriverError> {
+        lock(&self.world).report.stopped.push(self.station.clone());
         Ok(())
     }
 }

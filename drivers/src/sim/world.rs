@@ -71,6 +71,8 @@ pub struct SimReport {
     pub faults: Vec<(String, u32)>,
     /// Parts still on each zone at the end.
     pub left_on_zones: Vec<(String, usize)>,
+    /// Devices told to stop, in order.
+    pub stopped: Vec<String>,
 }
 
 /// What a gripper holds.

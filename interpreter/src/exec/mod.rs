@@ -199,6 +199,8 @@ struct RunState {
     steps: u64,
     /// Step attempts begun, retries included, against `max_steps`.
     attempts: u64,
+    /// The step begun last, for where a cancelled run stopped.
+    last_started: Option<u32>,
     retries: u32,
     recovered: u32,
     recovered_failures: Vec<String>,
@@ -249,14 +251,27 @@ impl<'a> Executor<'a> {
     pub async fn run(self) -> RunReport {
         let result = match self.options.cancel.clone() {
             Some(cancel) => tokio::select! {
+                // The run first, so that a cancellation already pending finds its first step begun.
+                biased;
                 result = self.block(&self.plan.steps) => result,
-                _ = cancel.notified() => Err(Box::new(Failure {
-                    step: self.progress.as_ref().map(|p| p.load(Ordering::Relaxed)).unwrap_or(0),
-                    kind: "run",
-                    location: Location { file: self.plan.source.clone(), line: 0, column: 0, end_line: 0, end_column: 0 },
-                    reason: "interrupted".to_string(),
-                    failure: "cancelled".to_string(),
-                })),
+                _ = cancel.notified() => {
+                    // Where it stopped: the step begun last (the whole program before any).
+                    let last = self.state().last_started;
+                    let step = last.and_then(|id| self.plan.walk().into_iter().find(|s| s.id == id));
+                    Err(Box::new(Failure {
+                        step: step.map_or(0, |s| s.id),
+                        kind: step.map_or("run", |s| s.kind.name()),
+                        location: step.map(|s| s.location.clone()).unwrap_or(Location {
+                            file: self.plan.source.clone(),
+                            line: 1,
+                            column: 1,
+                            end_line: 1,
+                            end_column: 1,
+                        }),
+                        reason: "interrupted".to_string(),
+                        failure: "cancelled".to_string(),
+                    }))
+                }
             },
             None => self.block(&self.plan.steps).await,
         };
@@ -371,6 +386,7 @@ impl<'a> Executor<'a> {
             {
                 let mut state = self.state();
                 state.attempts += 1;
+                state.last_started = Some(step.id);
                 if state.attempts > self.options.max_steps {
                     drop(state);
                     let error = ExecError::Eval(format!(
