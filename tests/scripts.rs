@@ -362,6 +362,19 @@ fn a_script_that_runs_too_long_is_stopped_by_its_time() {
 }
 
 #[test]
+fn the_checker_gives_a_call_at_most_half_a_second_and_leaves_longer_ones_to_the_run() {
+    // The language server checks on every edit: a script allowed 2 s must not stall it for 2 s.
+    let spin = "script fn spin(n: count) -> count {\n  let i = n;\n  loop { i += 1; }\n  i\n}";
+    let (at_check, _) = limited("operations: 1000000000000, time: 2 s", spin, "spin(1)");
+    let checked = check(&at_check);
+    assert!(checked.diagnostics.iter().all(|d| d.code != "E0804"), "{:#?}", codes(&checked));
+    // The call stays in the plan, and the run applies the lab's own limit.
+    let result = run(&plan(&at_check), 1);
+    let failure = result.run.failure.expect("the run stops");
+    assert!(failure.reason.contains("longer than 2 s"), "run: {}", failure.reason);
+}
+
+#[test]
 fn deep_recursion_is_stopped_by_the_call_depth() {
     let deep = "script fn deep(n: count) -> count {\n  deep(n + 1)\n}";
     stopped_in_check_and_run("call_depth: 8", deep, "deep(1)", "deeper than 8");

@@ -293,7 +293,7 @@ pub const CODES: &[CodeDoc] = &[
     doc(
         "E0804",
         "script call fails at check time",
-        "A call of a script function whose arguments are all known before the run was run by the checker, under the lab's script limits, and failed: it threw, exceeded a limit (operations, call depth, string, array or map size, time) or returned a value of another type than its signature says. The same call would fail the run at this line.",
+        "A call of a script function whose arguments are all known before the run was run by the checker, under the lab's script limits, and failed: it threw, exceeded a limit (operations, call depth, string, array or map size, time) or returned a value of another type than its signature says. The same call would fail the run at this line. The checker gives such a call at most 0.5 s of wall time (it runs on every edit in the editor); one that needs longer is not reported here and is left to the run.",
         "log spin(1)   // spin loops forever",
         "Fix the script, or raise the limit in the lab's `scripts` block if the work is legitimate.",
     ),

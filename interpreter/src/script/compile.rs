@@ -37,6 +37,9 @@ impl Signature {
     }
 }
 
+/// The most wall time one call may take when the checker runs it.
+pub const CHECK_TIME_BUDGET: std::time::Duration = std::time::Duration::from_millis(500);
+
 /// The program's script functions after checking.
 #[derive(Debug, Default)]
 pub struct Scripts {
@@ -46,8 +49,8 @@ pub struct Scripts {
     pub runtime: Option<Arc<ScriptRuntime>>,
     /// Functions that call `random()`, directly or not: never run at check time.
     pub impure: HashSet<String>,
-    /// Results of calls run at check time, by function and arguments.
-    cache: Mutex<HashMap<String, Result<RtValue, String>>>,
+    /// Results of calls run at check time, by function and arguments (`None`: abandoned).
+    cache: Mutex<HashMap<String, Option<Result<RtValue, String>>>>,
 }
 
 impl Scripts {
@@ -64,12 +67,14 @@ impl Scripts {
         let runtime = self.runtime.as_ref()?;
         let key = format!("{name}({})", args.iter().map(|a| format!("{a:?}")).collect::<Vec<_>>().join(","));
         if let Some(hit) = self.cache.lock().unwrap_or_else(|p| p.into_inner()).get(&key) {
-            return Some(hit.clone());
+            return hit.clone();
         }
-        let result = runtime.call(name, args);
+        // The checker runs on every edit in the language server; a call that needs longer than
+        // this is left to the run (which applies the lab's own time limit).
+        let result = runtime.call_within(name, args, Some(CHECK_TIME_BUDGET));
         runtime.take_printed();
         self.cache.lock().unwrap_or_else(|p| p.into_inner()).insert(key, result.clone());
-        Some(result)
+        result
     }
 }
 

@@ -191,22 +191,48 @@ impl ScriptRuntime {
     /// Calls a script function. Arguments and the result are checked against its signature; an
     /// error says which function, what went wrong and where in its source.
     pub fn call(&self, name: &str, args: &[RtValue]) -> Result<RtValue, String> {
+        self.call_within(name, args, None).unwrap_or_else(|| Err(format!("script `{name}` was abandoned")))
+    }
+
+    /// [`ScriptRuntime::call`], given at most `budget` of wall time when that is shorter than the
+    /// time limit: `None` when the budget ran out first, which says nothing about the script.
+    pub fn call_within(&self, name: &str, args: &[RtValue], budget: Option<Duration>) -> Option<Result<RtValue, String>> {
+        let limit = Duration::from_millis(self.limits.time_ms);
+        let cut_short = budget.is_some_and(|b| b < limit);
+        let result = self.call_for(name, args, budget.map_or(limit, |b| b.min(limit)));
+        match result {
+            Err(CallFailure::TimeUp) if cut_short => None,
+            Err(CallFailure::TimeUp) => Some(Err(format!(
+                "script `{name}` failed: it ran longer than {}, the limit (`time` in the lab's `scripts` block)",
+                crate::units::format_float(self.limits.time_ms as f64 / 1000.0) + " s"
+            ))),
+            Err(CallFailure::Other(message)) => Some(Err(message)),
+            Ok(value) => Some(Ok(value)),
+        }
+    }
+
+    fn call_for(&self, name: &str, args: &[RtValue], limit: Duration) -> Result<RtValue, CallFailure> {
         let sig = self.set.function(name).ok_or_else(|| format!("no script function `{name}`"))?;
         if args.len() != sig.params.len() {
-            return Err(format!("script `{name}` takes {} arguments, got {}", sig.params.len(), args.len()));
+            return Err(format!("script `{name}` takes {} arguments, got {}", sig.params.len(), args.len()).into());
         }
         let mut values = Vec::with_capacity(args.len());
         for (arg, (param, ty)) in args.iter().zip(&sig.params) {
             values.push(convert::to_script(arg, ty).map_err(|e| format!("script `{name}`, argument `{param}`: {e}"))?);
         }
-        let limit = Duration::from_millis(self.limits.time_ms);
         let options = rhai::CallFnOptions::new().eval_ast(false).rewind_scope(true);
         let result = sandbox::with_deadline(limit, || {
             self.engine.call_fn_with_options::<Dynamic>(options, &mut rhai::Scope::new(), &self.ast, name, values)
         });
-        let value = result.map_err(|e| format!("script `{name}` failed{}", self.explain(name, &e)))?;
-        convert::from_script(value, &sig.ret)
-            .map_err(|found| format!("script `{name}` returned {found}, but its signature says {}", sig.ret))
+        let value = result.map_err(|e| {
+            if innermost(&e).is_some_and(|e| matches!(e, EvalAltResult::ErrorTerminated(v, _) if v.to_string() == sandbox::TIME_UP)) {
+                CallFailure::TimeUp
+            } else {
+                CallFailure::Other(format!("script `{name}` failed{}", self.explain(name, &e)))
+            }
+        })?;
+        Ok(convert::from_script(value, &sig.ret)
+            .map_err(|found| format!("script `{name}` returned {found}, but its signature says {}", sig.ret))?)
     }
 
     /// `" at FILE:LINE:COL: MESSAGE"` for a Rhai error, the position mapped to the source file.
@@ -268,6 +294,27 @@ impl ScriptRuntime {
             }
         }
     }
+}
+
+/// Why a call produced no value: its time ran out, or anything else (with the message).
+enum CallFailure {
+    TimeUp,
+    Other(String),
+}
+
+impl From<String> for CallFailure {
+    fn from(message: String) -> CallFailure {
+        CallFailure::Other(message)
+    }
+}
+
+/// The error inside any nesting of function-call errors.
+fn innermost(error: &EvalAltResult) -> Option<&EvalAltResult> {
+    let mut error = error;
+    while let EvalAltResult::ErrorInFunctionCall(_, _, inner, _) = error {
+        error = inner;
+    }
+    Some(error)
 }
 
 /// A value a script returned, as a constant of the checker, when it has that form (maps do not).
