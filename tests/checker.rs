@@ -372,6 +372,13 @@ fn a_parse_error_is_one_diagnostic_in_words() {
     let d = &checked.diagnostics[0];
     assert_eq!(d.message, "unexpected `with`");
     assert_eq!(d.primary.span.start as usize, source.find("with").expect("present"));
+    // Exponents are not in the language; the hint says so, whatever the parser tripped on.
+    for number in ["1e300 mm", "2.5E-3 s", "4e+2 ms"] {
+        let checked = labflow_interpreter::check("t.lab", &format!("protocol p() {{\n  wait {number}\n}}\n"), None, &NoFiles);
+        let d = &checked.diagnostics[0];
+        assert!(matches!(d.code, "E0001" | "E0204"), "{number}: {}", d.code);
+        assert!(d.hint.as_deref().is_some_and(|h| h.contains("exponent")), "{number}: {} / {:?}", d.message, d.hint);
+    }
 }
 
 #[test]

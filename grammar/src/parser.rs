@@ -179,8 +179,29 @@ fn syntax_error(file: FileId, source: &str) -> Diagnostic {
     let mut diagnostic = Diagnostic::error("E0001", message, span, label);
     if let Some(keyword) = similar_keyword(&found, &expected).or_else(|| misspelt_keyword(source, position).map(String::from)) {
         diagnostic = diagnostic.with_hint(format!("did you mean `{keyword}`?"));
+    } else if let Some(number) = exponent_number(source, position) {
+        diagnostic = diagnostic.with_hint(format!("numbers are written out in full: `{number}` has an exponent, which the language does not read; write e.g. `0.0025 s` or `2.5 ms`, not `2.5e-3 s`"));
     }
     diagnostic
+}
+
+/// A number with an exponent (`1e300`, `2.5E-3`) at `position` or just before it.
+fn exponent_number(source: &str, position: usize) -> Option<&str> {
+    let part = |c: char| c.is_ascii_alphanumeric() || c == '.' || c == '-' || c == '+';
+    let before = source.get(..position)?;
+    let mut end = position;
+    if before.ends_with(' ') {
+        // The error is at the word after the number (its unit): look at the number before it.
+        end = before.trim_end().len();
+    } else {
+        end += source[position..].find(|c: char| !part(c)).unwrap_or(source.len() - position);
+    }
+    let start = source[..end].rfind(|c: char| !part(c)).map_or(0, |i| i + 1);
+    let word = &source[start..end];
+    let (mantissa, exponent) = word.split_once(['e', 'E'])?;
+    let exponent = exponent.strip_prefix(['-', '+']).unwrap_or(exponent);
+    let digits = |t: &str| !t.is_empty() && t.chars().all(|c| c.is_ascii_digit() || c == '.');
+    (digits(mantissa) && mantissa.starts_with(|c: char| c.is_ascii_digit()) && exponent.chars().all(|c| c.is_ascii_digit())).then_some(word)
 }
 
 fn error_position(error: &pest::error::Error<Rule>) -> usize {

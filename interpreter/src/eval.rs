@@ -115,6 +115,12 @@ impl Eval<'_> {
             Ok(q) => Typed::constant(Ty::Quantity(q.dim), Value::Quantity(q)),
             Err(LiteralError::UnknownUnit) => {
                 let mut d = Diagnostic::error("E0204", format!("unknown unit `{unit}`"), unit_span, "not a unit");
+                if unit.eq_ignore_ascii_case("e") {
+                    // `2.5e-3 s` reads as 2.5 of a unit `e`, minus 3 s.
+                    return self.push(d.with_hint(
+                        "numbers are written out in full: the language reads no exponent; write e.g. `0.0025 s` or `2.5 ms`, not `2.5e-3 s`",
+                    ));
+                }
                 match did_you_mean(unit, UNITS.iter().map(|u| u.name)) {
                     Some(near) => d = d.with_hint(format!("did you mean `{near}`?")),
                     None => {
