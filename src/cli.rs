@@ -356,27 +356,9 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
             }
         });
     }
-    let checked = match check_file(file, &DiskFileSystem) {
-        Ok(checked) => checked,
-        Err(error) => {
-            eprintln!("error: cannot read {}: {error}", file.display());
-            return EXIT_USAGE;
-        }
-    };
-    {
-        let mut stderr = std::io::stderr().lock();
-        let _ = render::human(&checked.diagnostics, &checked.sources, style, &mut stderr);
-    }
-    if checked.errors() > 0 {
-        eprintln!("{}: {}; nothing was run", file.display(), render::summary(checked.errors(), checked.warnings()));
-        return EXIT_ERRORS;
-    }
-    let plan = match checked.plan(request.protocol.as_deref(), &pairs) {
-        Ok(plan) => plan,
-        Err(error) => {
-            eprintln!("error: {error}");
-            return EXIT_USAGE;
-        }
+    let plan = match checked_plan(file, request.protocol.as_deref(), &pairs, style, "nothing was run") {
+        Ok((_, plan)) => plan,
+        Err(code) => return code,
     };
     if request.runs == 0 {
         eprintln!("error: --runs must be at least 1");
@@ -487,27 +469,9 @@ fn plan(
             return EXIT_USAGE;
         }
     };
-    let checked = match check_file(file, &DiskFileSystem) {
-        Ok(checked) => checked,
-        Err(error) => {
-            eprintln!("error: cannot read {}: {error}", file.display());
-            return EXIT_USAGE;
-        }
-    };
-    {
-        let mut stderr = std::io::stderr().lock();
-        let _ = render::human(&checked.diagnostics, &checked.sources, style, &mut stderr);
-    }
-    if checked.errors() > 0 {
-        eprintln!("{}: {}; no plan", file.display(), render::summary(checked.errors(), checked.warnings()));
-        return EXIT_ERRORS;
-    }
-    let plan = match checked.plan(protocol, &pairs) {
-        Ok(plan) => plan,
-        Err(error) => {
-            eprintln!("error: {error}");
-            return EXIT_USAGE;
-        }
+    let (checked, plan) = match checked_plan(file, protocol, &pairs, style, "no plan") {
+        Ok(both) => both,
+        Err(code) => return code,
     };
     let text = if json {
         match serde_json::to_string_pretty(&plan) {
@@ -547,4 +511,32 @@ fn explain(code: &str) -> i32 {
 
 fn indent(text: &str) -> String {
     text.lines().map(|l| format!("    {l}")).collect::<Vec<_>>().join("\n")
+}
+
+/// Checks a file, shows its diagnostics on standard error, and compiles the protocol to its plan;
+/// the exit code when any of that fails (`outcome` says what did not happen on errors).
+fn checked_plan(
+    file: &std::path::Path,
+    protocol: Option<&str>,
+    pairs: &[(String, String)],
+    style: Style,
+    outcome: &str,
+) -> Result<(labflow_interpreter::Checked, labflow_interpreter::plan::Plan), i32> {
+    let checked = check_file(file, &DiskFileSystem).map_err(|error| {
+        eprintln!("error: cannot read {}: {error}", file.display());
+        EXIT_USAGE
+    })?;
+    {
+        let mut stderr = std::io::stderr().lock();
+        let _ = render::human(&checked.diagnostics, &checked.sources, style, &mut stderr);
+    }
+    if checked.errors() > 0 {
+        eprintln!("{}: {}; {outcome}", file.display(), render::summary(checked.errors(), checked.warnings()));
+        return Err(EXIT_ERRORS);
+    }
+    let plan = checked.plan(protocol, pairs).map_err(|error| {
+        eprintln!("error: {error}");
+        EXIT_USAGE
+    })?;
+    Ok((checked, plan))
 }

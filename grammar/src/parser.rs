@@ -189,13 +189,12 @@ fn syntax_error(file: FileId, source: &str) -> Diagnostic {
 fn exponent_number(source: &str, position: usize) -> Option<&str> {
     let part = |c: char| c.is_ascii_alphanumeric() || c == '.' || c == '-' || c == '+';
     let before = source.get(..position)?;
-    let mut end = position;
-    if before.ends_with(' ') {
+    let end = if before.ends_with(' ') {
         // The error is at the word after the number (its unit): look at the number before it.
-        end = before.trim_end().len();
+        before.trim_end().len()
     } else {
-        end += source[position..].find(|c: char| !part(c)).unwrap_or(source.len() - position);
-    }
+        position + source[position..].find(|c: char| !part(c)).unwrap_or(source.len() - position)
+    };
     let start = source[..end].rfind(|c: char| !part(c)).map_or(0, |i| i + 1);
     let word = &source[start..end];
     let (mantissa, exponent) = word.split_once(['e', 'E'])?;

@@ -10,35 +10,13 @@ use labflow_grammar::ast::{self, Block, Decl, Entry, KeyKind};
 use labflow_grammar::{did_you_mean, Diagnostic, Span};
 use std::collections::HashMap;
 
-/// The predefined ArUco dictionaries (OpenCV's names without `DICT_`, in lower case).
 /// The deepest script call nesting a lab may allow (see `scripts { call_depth }`).
 pub const MAX_CALL_DEPTH: u64 = 256;
 /// The largest memory limit a lab may give its scripts, MiB.
 pub const MAX_MEMORY_MB: u64 = 4096;
 
-pub const ARUCO_DICTIONARIES: &[&str] = &[
-    "4x4_50",
-    "4x4_100",
-    "4x4_250",
-    "4x4_1000",
-    "5x5_50",
-    "5x5_100",
-    "5x5_250",
-    "5x5_1000",
-    "6x6_50",
-    "6x6_100",
-    "6x6_250",
-    "6x6_1000",
-    "7x7_50",
-    "7x7_100",
-    "7x7_250",
-    "7x7_1000",
-    "original",
-    "apriltag_16h5",
-    "apriltag_25h9",
-    "apriltag_36h10",
-    "apriltag_36h11",
-];
+/// The predefined ArUco and AprilTag dictionaries (OpenCV's names without `DICT_`, in lower case).
+pub use labflow_drivers::traits::MARKER_DICTIONARIES as ARUCO_DICTIONARIES;
 
 /// The standard deviation of a touch contact when the probe does not say, mm.
 pub const DEFAULT_TOUCH_NOISE: f64 = 0.1;

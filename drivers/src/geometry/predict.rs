@@ -96,16 +96,7 @@ pub fn predict_handover_error(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Point3;
-
-    fn example() -> TouchLayout {
-        TouchLayout::new([
-            vec![Point3::new(10.0, 10.0, 0.0), Point3::new(50.0, 10.0, 0.0), Point3::new(30.0, 50.0, 0.0)],
-            vec![Point3::new(10.0, -5.0, -15.0), Point3::new(50.0, -5.0, -15.0)],
-            vec![Point3::new(65.0, 20.0, -15.0)],
-        ])
-        .unwrap()
-    }
+    use crate::geometry::touch::tests::example;
 
     #[test]
     fn noise_free_prediction_is_zero_and_seeds_repeat() {

@@ -512,10 +512,11 @@ fn assemble(layout: &TouchLayout, touches: &Touches, tip_radius: f64, corner: Po
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn example() -> TouchLayout {
+    /// The example layout of DESIGN.md (3 + 2 + 1 points), for the geometry's unit tests.
+    pub(crate) fn example() -> TouchLayout {
         TouchLayout::new([
             vec![Point3::new(10.0, 10.0, 0.0), Point3::new(50.0, 10.0, 0.0), Point3::new(30.0, 50.0, 0.0)],
             vec![Point3::new(10.0, -5.0, -15.0), Point3::new(50.0, -5.0, -15.0)],

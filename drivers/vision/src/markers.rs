@@ -16,29 +16,7 @@ use opencv::imgproc;
 use opencv::prelude::*;
 
 /// The dictionary names the language accepts, in the order OpenCV numbers them.
-pub const DICTIONARY_NAMES: &[&str] = &[
-    "4x4_50",
-    "4x4_100",
-    "4x4_250",
-    "4x4_1000",
-    "5x5_50",
-    "5x5_100",
-    "5x5_250",
-    "5x5_1000",
-    "6x6_50",
-    "6x6_100",
-    "6x6_250",
-    "6x6_1000",
-    "7x7_50",
-    "7x7_100",
-    "7x7_250",
-    "7x7_1000",
-    "original",
-    "apriltag_16h5",
-    "apriltag_25h9",
-    "apriltag_36h10",
-    "apriltag_36h11",
-];
+pub use labflow_drivers::traits::MARKER_DICTIONARIES as DICTIONARY_NAMES;
 
 /// OpenCV's identifier for a dictionary name of the language (`4x4_50`, `apriltag_36h11`).
 /// Matching ignores case and an optional `DICT_` prefix, so OpenCV's own spelling works too.

@@ -225,7 +225,7 @@ impl ScriptRuntime {
             self.engine.call_fn_with_options::<Dynamic>(options, &mut rhai::Scope::new(), &self.ast, name, values)
         });
         let value = result.map_err(|e| {
-            if innermost(&e).is_some_and(|e| matches!(e, EvalAltResult::ErrorTerminated(v, _) if v.to_string() == sandbox::TIME_UP)) {
+            if matches!(innermost(&e), EvalAltResult::ErrorTerminated(v, _) if v.to_string() == sandbox::TIME_UP) {
                 CallFailure::TimeUp
             } else {
                 CallFailure::Other(format!("script `{name}` failed{}", self.explain(name, &e)))
@@ -309,12 +309,12 @@ impl From<String> for CallFailure {
 }
 
 /// The error inside any nesting of function-call errors.
-fn innermost(error: &EvalAltResult) -> Option<&EvalAltResult> {
+fn innermost(error: &EvalAltResult) -> &EvalAltResult {
     let mut error = error;
     while let EvalAltResult::ErrorInFunctionCall(_, _, inner, _) = error {
         error = inner;
     }
-    Some(error)
+    error
 }
 
 /// A value a script returned, as a constant of the checker, when it has that form (maps do not).
