@@ -26,8 +26,8 @@ demo: build
 	$(LABFLOW) dry-run protocols/qr_sort.lab --vision rendered
 
 # The whole suite: formatting, lints, unit and integration tests (the examples are checked clean
-# by tests/examples.rs), the example protocols' formatting, and the VS Code extension's tests
-# when Node is present.
+# by interpreter/check/tests/examples.rs), the example protocols' formatting, and the VS Code
+# extension's tests when Node is present.
 test: deps lint unit editor
 
 editor:
@@ -43,6 +43,9 @@ unit:
 lint:
 	$(CARGO) fmt --all --check
 	$(CARGO) clippy --workspace --all-targets --locked -- -D warnings
+	# `check`, `plan`, `fmt`, `explain` and `lsp` build without the runtime (no tokio, simulator
+	# or OpenCV): the command without its default `runtime` feature.
+	$(CARGO) clippy -p labflow --no-default-features --bins --locked -- -D warnings
 
 bench: deps
 	$(CARGO) bench --workspace --locked
@@ -51,7 +54,7 @@ bench: deps
 # SEED picks the first seed.
 SEED ?= 0
 soundness:
-	LABFLOW_SOUNDNESS_CASES=100000 LABFLOW_SOUNDNESS_SEED=$(SEED) $(CARGO) test --locked --test soundness -- --nocapture clean_programs
+	LABFLOW_SOUNDNESS_CASES=100000 LABFLOW_SOUNDNESS_SEED=$(SEED) $(CARGO) test --locked -p labflow-runtime --test soundness -- --nocapture clean_programs
 
 # Coverage-guided fuzzing of the parser and checker (needs a nightly toolchain and cargo-fuzz).
 fuzz:

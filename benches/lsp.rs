@@ -45,7 +45,7 @@ fn bench(c: &mut Criterion) {
     let mut client = Client { connection: client, next: 0 };
     client.request("initialize", json!({ "capabilities": {} }));
     client.notify("initialized", json!({}));
-    let text = labflow_interpreter::generate::long_protocol(2_000);
+    let text = labflow_check::generate::long_protocol(2_000);
     let lines = text.lines().count();
     let uri = "file:///bench/long.lab";
     client.notify("textDocument/didOpen", json!({ "textDocument": { "uri": uri, "languageId": "lab", "version": 1, "text": text } }));

@@ -178,10 +178,7 @@ pub fn hand_eye(samples_file: &Path, method: HandEyeMethod, arm: &str, output: O
         samples.push(HandEyeSample { base_from_tool, camera_from_marker });
     }
     let result = calibrate_eye_in_hand(&samples, method)?;
-    let mount = labflow_interpreter::model::Pose::from_isometry(
-        &result.tool_from_camera,
-        labflow_interpreter::model::Frame::ArmTool(arm.to_string()),
-    );
+    let mount = labflow_check::model::Pose::from_isometry(&result.tool_from_camera, labflow_check::model::Frame::ArmTool(arm.to_string()));
     let mut out = String::new();
     let _ = writeln!(out, "{} samples, method {method:?}", samples.len());
     for (i, r) in result.residuals.iter().enumerate() {

@@ -1,10 +1,12 @@
 //! The command line.
 
-use crate::output::{errln, out, outln};
+#[cfg(feature = "runtime")]
+use crate::output::out;
+use crate::output::{errln, outln};
 use crate::render::{self, Style};
 use clap::{Parser, Subcommand, ValueEnum};
-use labflow_interpreter::loader::DiskFileSystem;
-use labflow_interpreter::{check_file, codes};
+use labflow_check::loader::DiskFileSystem;
+use labflow_check::{check_file, codes};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 
@@ -66,6 +68,7 @@ enum Command {
         #[arg(long)]
         allow_unchecked: bool,
     },
+    #[cfg(feature = "runtime")]
     /// Run a protocol against the simulated lab, in virtual time.
     DryRun {
         file: PathBuf,
@@ -108,6 +111,7 @@ enum Command {
         #[arg(long)]
         allow_unchecked: bool,
     },
+    #[cfg(feature = "runtime")]
     /// Calibrate a camera, a table homography or a camera on a robot's tool.
     #[command(subcommand)]
     Calibrate(Calibrate),
@@ -125,12 +129,14 @@ enum Command {
     Explain { code: String },
 }
 
+#[cfg(feature = "runtime")]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum VisionMode {
     Model,
     Rendered,
 }
 
+#[cfg(feature = "runtime")]
 #[derive(Subcommand)]
 enum Calibrate {
     /// Intrinsics and distortion from images of a chessboard; writes the calibration file and
@@ -176,6 +182,7 @@ enum Calibrate {
     },
 }
 
+#[cfg(feature = "runtime")]
 fn calibrate(command: Calibrate) -> i32 {
     use crate::calibrate::{self as cal, Failure};
     let result = match command {
@@ -238,6 +245,7 @@ fn run() -> i32 {
             let request = PlanRequest { protocol: protocol.as_deref(), params: &params, allow_unchecked };
             plan(&file, json, request, output.as_deref(), style)
         }
+        #[cfg(feature = "runtime")]
         Command::DryRun {
             file,
             protocol,
@@ -269,6 +277,7 @@ fn run() -> i32 {
             };
             dry_run(&file, request, style)
         }
+        #[cfg(feature = "runtime")]
         Command::Calibrate(command) => calibrate(command),
         Command::Fmt { files, check } => fmt(&files, check, style),
         Command::Lsp => crate::lsp::run(),
@@ -283,7 +292,7 @@ fn fmt(files: &[PathBuf], check: bool, style: Style) -> i32 {
         // As `check` reads files (only regular files of text up to the size limit). A
         // byte-order mark is set aside, so a syntax error's column is the one people see, and
         // written back.
-        let text = match labflow_interpreter::loader::read_source(file) {
+        let text = match labflow_check::loader::read_source(file) {
             Ok(text) => text,
             Err(error) => {
                 errln!("error: cannot read {}: {error}", file.display());
@@ -292,13 +301,13 @@ fn fmt(files: &[PathBuf], check: bool, style: Style) -> i32 {
             }
         };
         let bom = text.starts_with(labflow_grammar::lines::BOM);
-        let body = labflow_interpreter::loader::strip_bom(text.clone());
+        let body = labflow_check::loader::strip_bom(text.clone());
         let formatted = match labflow_grammar::format::format(&body) {
             Ok(formatted) if bom => format!("{}{formatted}", labflow_grammar::lines::BOM),
             Ok(formatted) => formatted,
             Err(diagnostic) => {
-                let mut sources = labflow_interpreter::source::SourceMap::new();
-                sources.add(labflow_interpreter::source::SourceFile::new(file.display().to_string(), body, None));
+                let mut sources = labflow_check::source::SourceMap::new();
+                sources.add(labflow_check::source::SourceFile::new(file.display().to_string(), body, None));
                 let mut stderr = crate::output::stderr();
                 let _ = render::human(&[*diagnostic], &sources, style, &mut stderr);
                 let _ = writeln!(stderr, "{}: not formatted (it does not parse)", file.display());
@@ -320,6 +329,7 @@ fn fmt(files: &[PathBuf], check: bool, style: Style) -> i32 {
     worst
 }
 
+#[cfg(feature = "runtime")]
 struct DryRunRequest {
     protocol: Option<String>,
     params: Vec<String>,
@@ -353,11 +363,12 @@ fn parse_params(params: &[String]) -> Result<Vec<(String, String)>, String> {
         .collect()
 }
 
+#[cfg(feature = "runtime")]
 /// Checks, plans and dry-runs a file; exits 1 when the run stopped on an unhandled failure.
 fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 {
-    use labflow_interpreter::drivers::sim::Fault;
-    use labflow_interpreter::dryrun::{self, DryRunOptions};
-    use labflow_interpreter::plan::Rough;
+    use labflow_check::plan::Rough;
+    use labflow_drivers::sim::Fault;
+    use labflow_runtime::dryrun::{self, DryRunOptions};
     let pairs = match parse_params(&request.params) {
         Ok(p) => p,
         Err(e) => {
@@ -568,8 +579,8 @@ fn checked_plan(
     pairs: &[(String, String)],
     style: Style,
     outcome: &str,
-) -> Result<(labflow_interpreter::Checked, labflow_interpreter::plan::Plan), i32> {
-    use labflow_interpreter::plan::PlanError;
+) -> Result<(labflow_check::Checked, labflow_check::plan::Plan), i32> {
+    use labflow_check::plan::PlanError;
     let checked = check_file(file, &DiskFileSystem).map_err(|error| {
         errln!("error: cannot read {}: {error}", file.display());
         EXIT_USAGE

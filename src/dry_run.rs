@@ -1,6 +1,6 @@
 //! `labflow dry-run`: a plan against the simulated lab, printed for people or as JSON.
 
-use labflow_interpreter::dryrun::{DryRun, MonteCarlo};
+use labflow_runtime::dryrun::{DryRun, MonteCarlo};
 use std::fmt::Write;
 
 /// `1:15:03` or `12:05` or `4.2 s`.

@@ -1,13 +1,18 @@
 //! The `labflow` command: the command line and the language server. This is the only
 //! crate that knows about terminals, JSON output formats and editors; the pipeline itself lives
-//! in `labflow-interpreter`.
+//! in `labflow-check` (and, for dry-runs, `labflow-runtime`). Built without the default
+//! `runtime` feature, the command has no `dry-run` or `calibrate` and links no async runtime,
+//! simulator or OpenCV: `check`, `plan`, `fmt`, `explain` and `lsp` need none of them.
 
+#[cfg(feature = "runtime")]
 pub mod calibrate;
 pub mod cli;
 pub mod diff;
+#[cfg(feature = "runtime")]
 pub mod dry_run;
 pub mod lsp;
 pub mod output;
 pub mod plan_text;
 pub mod render;
+#[cfg(feature = "runtime")]
 pub mod vision_sim;

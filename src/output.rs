@@ -89,7 +89,8 @@ pub fn finish() -> Option<String> {
     STDOUT_FAILURE.lock().ok().and_then(|mut failure| failure.take())
 }
 
-/// `print!` to [`stdout`].
+/// `print!` to [`stdout`] (only dry-runs' reports use it).
+#[cfg_attr(not(feature = "runtime"), allow(unused_macros))]
 macro_rules! out {
     ($($arg:tt)*) => {{
         use std::io::Write as _;
@@ -113,4 +114,6 @@ macro_rules! errln {
     }};
 }
 
-pub(crate) use {errln, out, outln};
+#[cfg(feature = "runtime")]
+pub(crate) use out;
+pub(crate) use {errln, outln};

@@ -1,7 +1,7 @@
 //! A plan for people: one line per step, indented as the protocol is, with its resources.
 
-use labflow_interpreter::plan::{Plan, PlanValue, Resource, StationRef, Step};
-use labflow_interpreter::source::SourceMap;
+use labflow_check::plan::{Plan, PlanValue, Resource, StationRef, Step};
+use labflow_check::source::SourceMap;
 use std::fmt::Write;
 
 pub fn render(plan: &Plan, sources: &SourceMap) -> String {

@@ -1,8 +1,8 @@
 //! Diagnostics at the edge: rendered with ariadne for people, as JSON for scripts.
 
 use ariadne::{CharSet, Color, Config, IndexType, Label, Report, ReportKind};
+use labflow_check::source::SourceMap;
 use labflow_grammar::{Diagnostic, Severity};
-use labflow_interpreter::source::SourceMap;
 use serde::Serialize;
 use std::collections::HashSet;
 use std::io::Write;

@@ -10,12 +10,12 @@
 //! Faults and the time a frame takes are those of the simulated vision. A hand-held scanner's
 //! camera keeps the noise model: the simulated person does not aim it at a landmark.
 
-use labflow_interpreter::drivers::error::DriverError;
-use labflow_interpreter::drivers::sim::devices::Shared;
-use labflow_interpreter::drivers::sim::{FaultKind, SimLab, StickerKind};
-use labflow_interpreter::drivers::traits::{MarkerDetection, QrDetection, Vision};
-use labflow_interpreter::dryrun::SimCustomizer;
-use labflow_interpreter::model::{Camera, Frame, Lab};
+use labflow_check::model::{Camera, Frame, Lab};
+use labflow_drivers::error::DriverError;
+use labflow_drivers::sim::devices::Shared;
+use labflow_drivers::sim::{FaultKind, SimLab, StickerKind};
+use labflow_drivers::traits::{MarkerDetection, QrDetection, Vision};
+use labflow_runtime::dryrun::SimCustomizer;
 use labflow_vision::sorting::PointPair;
 use labflow_vision::{CameraModel, Homography, ItemKind, RenderOptions, RenderedVision, Scene, SceneItem, SceneSource};
 use nalgebra::{Matrix3, Point3};
@@ -86,7 +86,7 @@ fn scene_source(world: Shared, camera: String) -> SceneSource {
 pub fn zone_homography(
     model: &CameraModel,
     camera: &Camera,
-    observe: &labflow_interpreter::model::Pose,
+    observe: &labflow_check::model::Pose,
     pick_z: f64,
 ) -> Result<Matrix3<f64>, String> {
     let mount = camera.mount.as_ref().map(|m| m.isometry()).unwrap_or_else(nalgebra::Isometry3::identity);

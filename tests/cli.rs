@@ -68,7 +68,7 @@ fn plan_prints_json_that_reads_back() {
     let out = labflow(&["plan", "protocols/cmc.lab", "--json"]);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8(out.stdout).expect("utf-8");
-    let plan = labflow_interpreter::plan::Plan::from_json(&text).expect("a plan");
+    let plan = labflow_check::plan::Plan::from_json(&text).expect("a plan");
     assert_eq!(plan.protocol, "cmc");
 }
 
@@ -84,7 +84,7 @@ fn plan_writes_to_a_file_and_takes_parameters() {
     let path = std::env::temp_dir().join(format!("labflow-plan-{}.json", std::process::id()));
     let out = labflow(&["plan", "protocols/scanner_pick.lab", "--json", "--param", "targets=3", "-o", path.to_str().expect("utf-8 path")]);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
-    let plan = labflow_interpreter::plan::Plan::from_json(&std::fs::read_to_string(&path).expect("written")).expect("a plan");
+    let plan = labflow_check::plan::Plan::from_json(&std::fs::read_to_string(&path).expect("written")).expect("a plan");
     assert_eq!(serde_json::to_value(&plan.params[0].value).expect("json")["value"], 3);
     let _ = std::fs::remove_file(path);
 }
@@ -232,7 +232,7 @@ fn a_root_file_that_is_not_protocol_text_is_an_io_error() {
         assert_eq!(unsafe { libc::mkfifo(name.as_ptr(), 0o600) }, 0);
     }
     let big = std::fs::File::create(dir.join("big.lab")).expect("creatable");
-    big.set_len(labflow_interpreter::loader::MAX_FILE_BYTES as u64 + 1).expect("sized");
+    big.set_len(labflow_check::loader::MAX_FILE_BYTES as u64 + 1).expect("sized");
     std::fs::write(dir.join("latin1.lab"), b"// caf\xe9\n").expect("writable");
     std::fs::write(dir.join("nul.lab"), b"lab c { }\0").expect("writable");
     let path = |name: &str| dir.join(name).display().to_string();

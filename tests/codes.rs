@@ -1,6 +1,6 @@
 //! Every diagnostic code is documented exactly once, emitted somewhere, and has a fixture.
 
-use labflow_interpreter::codes::CODES;
+use labflow_check::codes::CODES;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
@@ -8,7 +8,7 @@ use std::path::Path;
 /// emit diagnostics.
 fn emitted_codes() -> BTreeSet<String> {
     let mut codes = BTreeSet::new();
-    let mut dirs: Vec<std::path::PathBuf> = vec!["grammar/src".into(), "interpreter/src".into()];
+    let mut dirs: Vec<std::path::PathBuf> = vec!["grammar/src".into(), "interpreter/check/src".into(), "interpreter/runtime/src".into()];
     while let Some(dir) = dirs.pop() {
         for entry in std::fs::read_dir(&dir).expect("source directory") {
             let path = entry.expect("entry").path();

@@ -6,8 +6,8 @@
 //! user sees side by side; `BLESS=1 cargo test --test fixtures` rewrites the `.stderr` files.
 
 use labflow::render::{self, Style};
-use labflow_interpreter::check_file;
-use labflow_interpreter::loader::DiskFileSystem;
+use labflow_check::check_file;
+use labflow_check::loader::DiskFileSystem;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 

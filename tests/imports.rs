@@ -4,8 +4,8 @@
 //! the `use` that closes them.
 
 use labflow::render::{self, Style};
-use labflow_interpreter::loader::{DiskFileSystem, FileSystem, MAX_FILE_BYTES};
-use labflow_interpreter::Checked;
+use labflow_check::loader::{DiskFileSystem, FileSystem, MAX_FILE_BYTES};
+use labflow_check::Checked;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -63,7 +63,7 @@ fn found(checked: &Checked) -> Vec<(String, usize, usize, String)> {
 /// Checks a root file that holds one `use` of `target` (a path relative to the root).
 fn import_one(dir: &TempDir, target: &str) -> Checked {
     let root = dir.write("root.lab", format!("use \"{target}\"\n"));
-    labflow_interpreter::check_file(&root, &DiskFileSystem).expect("the root is readable")
+    labflow_check::check_file(&root, &DiskFileSystem).expect("the root is readable")
 }
 
 /// The one diagnostic of an import that must be refused: E0108 at line 1, column 5 (the quoted
@@ -88,7 +88,7 @@ fn a_named_pipe_is_refused_without_being_opened() {
     assert_refused(&import_one(&dir, "pipe.lab"), "pipe.lab", "it is a named pipe (FIFO), not a file");
     mkfifo(&dir.0.join("pipe.rhai"));
     let root = dir.write("scripts.lab", "use \"pipe.rhai\" { fn f() -> count }\n");
-    let checked = labflow_interpreter::check_file(&root, &DiskFileSystem).expect("readable");
+    let checked = labflow_check::check_file(&root, &DiskFileSystem).expect("readable");
     assert_refused(&checked, "pipe.rhai", "named pipe");
 }
 
@@ -102,7 +102,7 @@ fn devices_and_directories_are_refused() {
     assert_refused(&import_one(&dir, "zero.lab"), "zero.lab", "it is a character device, not a file");
     assert_refused(&import_one(&dir, "folder.lab"), "folder.lab", "it is a directory, not a file");
     let root = dir.write("scripts.lab", "use \"null.rhai\" { fn f() -> count }\n");
-    let checked = labflow_interpreter::check_file(&root, &DiskFileSystem).expect("readable");
+    let checked = labflow_check::check_file(&root, &DiskFileSystem).expect("readable");
     assert_refused(&checked, "null.rhai", "it is a character device, not a file");
 }
 
@@ -147,12 +147,12 @@ fn what_is_not_protocol_text_is_refused_and_never_quoted() {
     }
     // Script functions come only from `.rhai` files.
     let root = dir.write("scripts.lab", "use \"notes.rhai.txt\" { fn f() -> count }\n");
-    let checked = labflow_interpreter::check_file(&root, &DiskFileSystem).expect("readable");
+    let checked = labflow_check::check_file(&root, &DiskFileSystem).expect("readable");
     assert_refused(&checked, "notes.rhai.txt", "only `.lab` files");
     assert!(!rendered(&checked).contains("fn f() { 1 }"));
     // The fixture's refused imports: none of their text is rendered.
     let fixture = Path::new("tests/fixtures/E0108.lab");
-    let checked = labflow_interpreter::check_file(fixture, &DiskFileSystem).expect("readable");
+    let checked = labflow_check::check_file(fixture, &DiskFileSystem).expect("readable");
     let text = rendered(&checked);
     for secret in ["This line is not a protocol", "fn secret() { 42 }", "directory named like a module", "caf"] {
         assert!(!text.contains(secret), "`{secret}` was quoted:\n{text}");
@@ -182,7 +182,7 @@ impl FileSystem for Files {
 fn check_files(files: &[(&str, &str)]) -> Checked {
     let fs = Files(files.iter().map(|(p, t)| (PathBuf::from(p), t.to_string())).collect());
     let (root, text) = files[0];
-    labflow_interpreter::check(root, text, Some(Path::new(root)), &fs)
+    labflow_check::check(root, text, Some(Path::new(root)), &fs)
 }
 
 /// `(file, line, message)` of every E0108.

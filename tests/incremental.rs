@@ -39,7 +39,7 @@ fn reparsed_statements_match_a_full_parse() {
         .iter()
         .map(|p| std::fs::read_to_string(p).expect("readable"))
         .collect();
-    sources.push(labflow_interpreter::generate::long_protocol(300));
+    sources.push(labflow_check::generate::long_protocol(300));
     let edits = ["1", "0", " mm", ".5", " + 1 s", "x", "\"", ",", " ", "\n", "", "(", " with r1", "s.run", "wait"];
     let mut state = 0x1234_5678_u64;
     let mut next = move |n: usize| {

@@ -3,10 +3,10 @@
 //! own line.
 
 use labflow::render::{self, Style};
+use labflow_check::loader::{DiskFileSystem, FileSystem};
+use labflow_check::source::SourceFile;
 use labflow_grammar::format::format;
 use labflow_grammar::{parse, FileId};
-use labflow_interpreter::loader::{DiskFileSystem, FileSystem};
-use labflow_interpreter::source::SourceFile;
 use std::path::{Path, PathBuf};
 
 struct NoFiles;
@@ -20,7 +20,7 @@ impl FileSystem for NoFiles {
 /// `(code, line, column, end line, end column)` of every diagnostic.
 type Found = Vec<(String, usize, usize, usize, usize)>;
 
-fn found(checked: &labflow_interpreter::Checked) -> Found {
+fn found(checked: &labflow_check::Checked) -> Found {
     checked
         .diagnostics
         .iter()
@@ -31,14 +31,14 @@ fn found(checked: &labflow_interpreter::Checked) -> Found {
         .collect()
 }
 
-fn rendered(checked: &labflow_interpreter::Checked) -> String {
+fn rendered(checked: &labflow_check::Checked) -> String {
     let mut out = Vec::new();
     render::human(&checked.diagnostics, &checked.sources, Style { color: false, unicode: false }, &mut out).expect("renders");
     String::from_utf8(out).expect("utf-8")
 }
 
-fn check(text: &str) -> labflow_interpreter::Checked {
-    labflow_interpreter::check("input.lab", text, None, &NoFiles)
+fn check(text: &str) -> labflow_check::Checked {
+    labflow_check::check("input.lab", text, None, &NoFiles)
 }
 
 fn fixtures() -> Vec<PathBuf> {
@@ -72,11 +72,11 @@ fn every_fixture_reads_the_same_with_any_line_ending() {
     for path in files {
         let text = std::fs::read_to_string(&path).expect("readable");
         let name = path.display().to_string();
-        let lf = labflow_interpreter::check(&name, &text, Some(&path), &DiskFileSystem);
+        let lf = labflow_check::check(&name, &text, Some(&path), &DiskFileSystem);
         assert!(!lf.diagnostics.is_empty(), "{name} reports nothing");
         for ending in ["\r\n", "\r"] {
             let converted = text.replace('\n', ending);
-            let other = labflow_interpreter::check(&name, &converted, Some(&path), &DiskFileSystem);
+            let other = labflow_check::check(&name, &converted, Some(&path), &DiskFileSystem);
             assert_eq!(found(&other), found(&lf), "{name} with {ending:?}");
             assert_eq!(rendered(&other), rendered(&lf), "{name} with {ending:?}");
         }
@@ -169,7 +169,7 @@ fn a_byte_order_mark_is_skipped_and_columns_stay_right() {
     std::fs::write(&root, "\u{FEFF}use std::labwear::microplate_96\nuse \"imported.lab\"\n").expect("writable");
     // `lab cell { ` is 11 characters: the `?` is at column 12 of the import's first line.
     std::fs::write(dir.join("imported.lab"), "\u{FEFF}lab cell { ? }\n").expect("writable");
-    let checked = labflow_interpreter::check_file(&root, &DiskFileSystem).expect("readable");
+    let checked = labflow_check::check_file(&root, &DiskFileSystem).expect("readable");
     let locations: Vec<(String, String, usize, usize)> = checked
         .diagnostics
         .iter()
@@ -247,7 +247,7 @@ fn a_unit_after_the_line_of_its_number_is_refused_at_its_own_line() {
         assert_eq!(d.labels.first().map(|label| checked.sources.location(label.span).line), Some(2));
     }
     // `let n = 5` then `s.run` on the next line is two statements, as always.
-    let checked = labflow_interpreter::check(
+    let checked = labflow_check::check(
         "protocols/cmc.lab",
         &std::fs::read_to_string("protocols/cmc.lab").expect("readable"),
         Some(Path::new("protocols/cmc.lab")),

@@ -1,7 +1,7 @@
 //! Bad input never panics and never hangs: thousands of mutated protocols through parse and
 //! check. The mutations are seeded, so a failure names an input that can be replayed.
 
-use labflow_interpreter::loader::FileSystem;
+use labflow_check::loader::FileSystem;
 use std::path::Path;
 
 struct NoFiles;
@@ -234,7 +234,7 @@ fn mutated_protocols_never_panic() {
         let base = &corpus[round % corpus.len()];
         let input = mutate(&mut rng, base);
         let outcome = std::panic::catch_unwind(|| {
-            let checked = labflow_interpreter::check("fuzz.lab", &input, None, &NoFiles);
+            let checked = labflow_check::check("fuzz.lab", &input, None, &NoFiles);
             let parsed = checked.diagnostics.iter().all(|d| d.code != "E0001" && d.code != "E0002");
             // Rendering must cope with every span the checker produced.
             let mut out = Vec::new();
@@ -267,7 +267,7 @@ fn mutated_protocols_never_panic() {
 fn deep_nesting_is_refused_not_overflowed() {
     for opener in ["(", "[", "{", "repeat 1 {"] {
         let input = format!("protocol p() {{ let x = {} }}", opener.repeat(100_000));
-        let checked = labflow_interpreter::check("deep.lab", &input, None, &NoFiles);
+        let checked = labflow_check::check("deep.lab", &input, None, &NoFiles);
         assert_eq!(checked.diagnostics.len(), 1, "{opener}");
         assert_eq!(checked.diagnostics[0].code, "E0002");
     }
@@ -282,13 +282,13 @@ fn long_operator_chains_are_refused_before_they_nest_too_deep() {
         "x".to_string() + ".y".repeat(100_000).as_str(),
     ] {
         let input = format!("protocol p() {{ let x = {chain} }}");
-        let checked = labflow_interpreter::check("chain.lab", &input, None, &NoFiles);
+        let checked = labflow_check::check("chain.lab", &input, None, &NoFiles);
         assert_eq!(checked.diagnostics.len(), 1, "{}", &chain[..20]);
         assert_eq!(checked.diagnostics[0].code, "E0002");
     }
     // A long but reasonable sum is fine.
     let input = format!("protocol p() {{ wait 1 s{} }}", " + 1 s".repeat(150));
-    let checked = labflow_interpreter::check("sum.lab", &input, None, &NoFiles);
+    let checked = labflow_check::check("sum.lab", &input, None, &NoFiles);
     assert!(checked.diagnostics.is_empty(), "{:?}", checked.diagnostics);
 }
 
@@ -302,7 +302,7 @@ fn inputs_the_fuzzer_found_are_handled() {
         "protocol p() { wait 2\u{b5}e3 }",
     ];
     for input in inputs {
-        let checked = labflow_interpreter::check("found.lab", input, None, &NoFiles);
+        let checked = labflow_check::check("found.lab", input, None, &NoFiles);
         assert!(!checked.diagnostics.is_empty(), "{input:?}");
     }
 }
@@ -310,6 +310,6 @@ fn inputs_the_fuzzer_found_are_handled() {
 #[test]
 fn empty_and_binary_input_is_handled() {
     for input in ["", " ", "\0\0\0", "\u{feff}protocol p() { }", "protocol", "lab", "use", "\"", "/*"] {
-        let _ = labflow_interpreter::check("odd.lab", input, None, &NoFiles);
+        let _ = labflow_check::check("odd.lab", input, None, &NoFiles);
     }
 }

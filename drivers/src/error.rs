@@ -1,6 +1,7 @@
 //! What can go wrong with a device, in words an operator understands.
 
-use crate::units::{Degrees, Millimetres, MillimetresPerSecond, Newtons};
+use crate::units::Millimetres;
+pub use labflow_cell::limits::LimitViolation;
 
 /// A driver's failure. New kinds may be added; match with a wildcard.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -92,28 +93,4 @@ impl DriverError {
             DriverError::Stopped => "stopped",
         }
     }
-}
-
-/// Why the limiter refused a command.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum LimitViolation {
-    #[error("`{arm}`: the target is {distance:.1} from the base, beyond its reach of {reach:.1}")]
-    OutOfReach { arm: String, distance: Millimetres, reach: Millimetres },
-    #[error("`{arm}`: the target is {distance:.1} from the base, inside its minimum reach of {min_reach:.1}")]
-    TooClose { arm: String, distance: Millimetres, min_reach: Millimetres },
-    #[error("`{arm}`: {speed:.1} is above the limit of {limit:.1}")]
-    TooFast { arm: String, speed: MillimetresPerSecond, limit: MillimetresPerSecond },
-    #[error("`{arm}`: a speed must be positive and finite, not {speed}")]
-    BadSpeed { arm: String, speed: MillimetresPerSecond },
-    #[error("`{arm}`: a joint speed is a fraction in (0, 1] of the top speed, not {fraction}")]
-    BadSpeedFraction { arm: String, fraction: f64 },
-    #[error("`{arm}`: the target pose is not finite")]
-    NotFinite { arm: String },
-    #[error("`{arm}`: a probe travel of {travel:.1} is outside (0, {limit:.1}]")]
-    BadTravel { arm: String, travel: Millimetres, limit: Millimetres },
-    #[error("`{arm}`: a contact force of {force:.1} is outside (0, {limit:.1}]")]
-    BadForce { arm: String, force: Newtons, limit: Newtons },
-    #[error("`{arm}` keeps its tool level (a 4-axis arm), but the target tilts it by {tilt:.1}")]
-    Tilted { arm: String, tilt: Degrees },
 }

@@ -7,12 +7,11 @@
 
 pub mod devices;
 pub mod error;
-pub mod geometry;
 pub mod limiter;
-pub mod model;
 pub mod sim;
 pub mod traits;
-pub mod units;
+
+pub use labflow_cell::{geometry, model, units};
 
 pub use devices::Devices;
 pub use error::{DeviceFailure, DriverError, LimitViolation};

@@ -7,9 +7,9 @@
 use crate::error::DriverError;
 use crate::units::{Degrees, Millimetres, MillimetresPerSecond, Newtons, Pixels};
 use async_trait::async_trait;
-use nalgebra::{Isometry3, Point2, Point3, Unit, Vector3};
+use nalgebra::{Point2, Point3, Unit, Vector3};
 
-pub type Pose = Isometry3<f64>;
+pub use labflow_cell::Pose;
 
 /// A robot arm.
 #[async_trait]
@@ -70,32 +70,7 @@ pub struct QrDetection {
     pub centroid: Point2<f64>,
 }
 
-/// The fiducial dictionaries a [`Vision`] may be asked for, by name: ArUco's and the AprilTag
-/// families OpenCV has, in OpenCV's order. The checker accepts these names and the vision driver
-/// maps them to OpenCV's dictionaries.
-pub const MARKER_DICTIONARIES: &[&str] = &[
-    "4x4_50",
-    "4x4_100",
-    "4x4_250",
-    "4x4_1000",
-    "5x5_50",
-    "5x5_100",
-    "5x5_250",
-    "5x5_1000",
-    "6x6_50",
-    "6x6_100",
-    "6x6_250",
-    "6x6_1000",
-    "7x7_50",
-    "7x7_100",
-    "7x7_250",
-    "7x7_1000",
-    "original",
-    "apriltag_16h5",
-    "apriltag_25h9",
-    "apriltag_36h10",
-    "apriltag_36h11",
-];
+pub use labflow_cell::MARKER_DICTIONARIES;
 
 /// What one camera sees: detections in its current image.
 #[async_trait]

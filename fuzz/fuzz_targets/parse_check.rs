@@ -1,7 +1,7 @@
 //! Any text through parse, check and plan: nothing may panic, hang or overflow.
 #![no_main]
 
-use labflow_interpreter::loader::FileSystem;
+use labflow_check::loader::FileSystem;
 use libfuzzer_sys::fuzz_target;
 use std::path::Path;
 
@@ -15,7 +15,7 @@ impl FileSystem for NoFiles {
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else { return };
-    let checked = labflow_interpreter::check("fuzz.lab", text, None, &NoFiles);
+    let checked = labflow_check::check("fuzz.lab", text, None, &NoFiles);
     if checked.errors() == 0 {
         for protocol in checked.protocols() {
             let _ = checked.plan(Some(&protocol.name.name), &[]);

@@ -2,7 +2,7 @@
 //! finds clean must run in the exact simulated lab without breaking a promise the checker makes.
 #![no_main]
 
-use labflow_interpreter::generate::soundness::{self, Verdict};
+use labflow_runtime::soundness::{self, Verdict};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

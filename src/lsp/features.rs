@@ -3,15 +3,15 @@
 
 use super::text::{self, path_to_uri};
 use super::{Document, Server};
+use labflow_check::eval::members_of;
+use labflow_check::schema;
+use labflow_check::source::SourceFile;
+use labflow_check::types::{Kind, ModelKind, Ty};
+use labflow_check::units::UNITS;
+use labflow_check::Checked;
 use labflow_grammar::ast::{self, Entry, Item};
 use labflow_grammar::lines::is_break;
 use labflow_grammar::{FileId, Severity, Span};
-use labflow_interpreter::eval::members_of;
-use labflow_interpreter::schema;
-use labflow_interpreter::source::SourceFile;
-use labflow_interpreter::types::{Kind, ModelKind, Ty};
-use labflow_interpreter::units::UNITS;
-use labflow_interpreter::Checked;
 use lsp_types::*;
 use std::path::Path;
 
@@ -179,7 +179,7 @@ fn declaration_info(checked: &Checked, def: Span) -> Option<String> {
                 let actions: Vec<String> = station
                     .actions
                     .iter()
-                    .map(|a| format!("`{}` {} s", a.name, labflow_interpreter::units::format_float(a.duration.get())))
+                    .map(|a| format!("`{}` {} s", a.name, labflow_check::units::format_float(a.duration.get())))
                     .collect();
                 if !actions.is_empty() {
                     text.push_str(&format!("\n\nactions: {}", actions.join(", ")));
@@ -411,13 +411,13 @@ fn members(checked: &Checked, name: &str, offset: usize) -> Vec<CompletionItem> 
     let Some(ty) = ty else { return Vec::new() };
     let mut out: Vec<CompletionItem> = members_of(&ty).iter().map(|m| member(m, &ty.to_string())).collect();
     if ty == Ty::Entity(Kind::Station) {
-        let stations: Vec<&labflow_interpreter::model::Station> = match checked.lab.station(name) {
+        let stations: Vec<&labflow_check::model::Station> = match checked.lab.station(name) {
             Some(s) => vec![s],
             None => checked.lab.stations.iter().collect(),
         };
         for station in stations {
             for action in &station.actions {
-                let mut c = member(&action.name, &format!("action, {} s", labflow_interpreter::units::format_float(action.duration.get())));
+                let mut c = member(&action.name, &format!("action, {} s", labflow_check::units::format_float(action.duration.get())));
                 c.kind = Some(CompletionItemKind::METHOD);
                 out.push(c);
             }
@@ -877,7 +877,7 @@ fn lex(source: &str) -> Vec<(usize, usize, Token)> {
                 }
             }
             let word = &source[start..i];
-            let is_unit = after_number && labflow_interpreter::units::find_unit(word).is_some();
+            let is_unit = after_number && labflow_check::units::find_unit(word).is_some();
             out.push((start, i, if is_unit { Token::Unit } else { Token::Word }));
         } else if b"+-*/<>=!".contains(&c) {
             i += 1;

@@ -8,8 +8,8 @@
 mod features;
 mod text;
 
-use labflow_interpreter::loader::{DiskFileSystem, FileSystem};
-use labflow_interpreter::Checked;
+use labflow_check::loader::{DiskFileSystem, FileSystem};
+use labflow_check::Checked;
 use lsp_server::{Connection, ErrorCode, Message, Notification, Request, RequestId, Response};
 use lsp_types::notification::{self as notifications, Notification as _};
 use lsp_types::request::{self as requests, Request as _};
@@ -258,8 +258,8 @@ impl Server {
             let doc = self.documents.get(key)?;
             let name = doc.path.display().to_string();
             match tree {
-                Some(tree) => labflow_interpreter::check_tree(&name, &doc.text, Some(&doc.path), &overlay, tree),
-                None => labflow_interpreter::check(&name, &doc.text, Some(&doc.path), &overlay),
+                Some(tree) => labflow_check::check_tree(&name, &doc.text, Some(&doc.path), &overlay, tree),
+                None => labflow_check::check(&name, &doc.text, Some(&doc.path), &overlay),
             }
         };
         let doc = self.documents.get_mut(key)?;
@@ -295,7 +295,7 @@ fn write_stdlib() -> Option<PathBuf> {
     let base = std::env::var_os("XDG_CACHE_HOME").map(PathBuf::from).unwrap_or_else(std::env::temp_dir);
     let dir = base.join(format!("labflow-std-{}", env!("CARGO_PKG_VERSION")));
     std::fs::create_dir_all(&dir).ok()?;
-    for (name, text) in labflow_interpreter::stdlib::MODULES {
+    for (name, text) in labflow_check::stdlib::MODULES {
         let path = dir.join(format!("{name}.lab"));
         if std::fs::read_to_string(&path).ok().as_deref() != Some(*text) {
             std::fs::write(&path, text).ok()?;

@@ -1,7 +1,7 @@
 //! Positions, ranges and URIs: between LSP's UTF-16 line/column and byte offsets.
 
+use labflow_check::source::SourceFile;
 use labflow_grammar::lines;
-use labflow_interpreter::source::SourceFile;
 use lsp_types::{Position, Range, Uri};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;

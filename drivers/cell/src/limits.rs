@@ -1,0 +1,136 @@
+//! An arm's limits, as pure functions of the resolved cell: the checker proves a protocol inside
+//! them before the run, and the driver side's limiter (`labflow_drivers::limiter::Limited`)
+//! refuses any command outside them at run time. One definition, so the two can never disagree.
+
+use crate::model;
+use crate::units::{Degrees, Millimetres, MillimetresPerSecond, Newtons};
+use crate::Pose;
+use nalgebra::{Point3, Vector3};
+
+/// An arm's limits: a spherical shell around its base origin, a top speed, the longest probe move,
+/// the largest contact force, and whether the tool can tilt at all.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Limits {
+    pub arm: String,
+    pub reach: Millimetres,
+    pub min_reach: Millimetres,
+    pub max_speed: MillimetresPerSecond,
+    pub max_probe_travel: Millimetres,
+    /// The most a guarded move may press before it counts as contact.
+    pub max_force: Newtons,
+    /// A 4-axis arm keeps its tool level: its targets may turn about the base's z axis only.
+    pub level_tool: bool,
+}
+
+/// Speed used when neither the cell nor the model gives a limit: a cautious collaborative speed.
+pub const DEFAULT_MAX_SPEED: MillimetresPerSecond = MillimetresPerSecond::new(250.0);
+/// Contact force allowed when the cell gives no `max_force`: well under the 140 N that ISO/TS
+/// 15066 allows a collaborative robot to press on a hand.
+pub const DEFAULT_MAX_FORCE: Newtons = Newtons::new(20.0);
+/// The longest guarded move of a touch probe.
+pub const MAX_PROBE_TRAVEL: Millimetres = Millimetres::new(100.0);
+/// How far a 4-axis arm's target may tilt from level before it is refused: far below anything
+/// a protocol means, far above the rounding of a pose carried through a few frames.
+pub const LEVEL_TOLERANCE: Degrees = Degrees::new(1e-6);
+
+impl Limits {
+    pub fn from_model(arm: &model::Arm) -> Limits {
+        Limits {
+            arm: arm.name.clone(),
+            reach: arm.reach,
+            min_reach: arm.min_reach,
+            max_speed: arm.max_speed,
+            max_probe_travel: MAX_PROBE_TRAVEL,
+            max_force: arm.max_force,
+            level_tool: arm.dof == Some(4),
+        }
+    }
+
+    /// Checks a target position (in the arm's base frame).
+    pub fn check_position(&self, position: &Point3<f64>) -> Result<(), LimitViolation> {
+        if !position.coords.iter().all(|c| c.is_finite()) {
+            return Err(LimitViolation::NotFinite { arm: self.arm.clone() });
+        }
+        let distance = Millimetres::new(position.coords.norm());
+        if distance > self.reach {
+            return Err(LimitViolation::OutOfReach { arm: self.arm.clone(), distance, reach: self.reach });
+        }
+        if distance < self.min_reach {
+            return Err(LimitViolation::TooClose { arm: self.arm.clone(), distance, min_reach: self.min_reach });
+        }
+        Ok(())
+    }
+
+    pub fn check_pose(&self, pose: &Pose) -> Result<(), LimitViolation> {
+        let q = pose.rotation.quaternion();
+        if ![q.w, q.i, q.j, q.k].iter().all(|c| c.is_finite()) {
+            return Err(LimitViolation::NotFinite { arm: self.arm.clone() });
+        }
+        if self.level_tool {
+            let tilt = tilt(pose);
+            if tilt > LEVEL_TOLERANCE {
+                return Err(LimitViolation::Tilted { arm: self.arm.clone(), tilt });
+            }
+        }
+        self.check_position(&Point3::from(pose.translation.vector))
+    }
+
+    pub fn check_speed(&self, speed: MillimetresPerSecond) -> Result<(), LimitViolation> {
+        if !(speed.is_finite() && speed > MillimetresPerSecond::new(0.0)) {
+            return Err(LimitViolation::BadSpeed { arm: self.arm.clone(), speed });
+        }
+        if speed > self.max_speed {
+            return Err(LimitViolation::TooFast { arm: self.arm.clone(), speed, limit: self.max_speed });
+        }
+        Ok(())
+    }
+}
+
+/// Why the limiter refused a command.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum LimitViolation {
+    #[error("`{arm}`: the target is {distance:.1} from the base, beyond its reach of {reach:.1}")]
+    OutOfReach { arm: String, distance: Millimetres, reach: Millimetres },
+    #[error("`{arm}`: the target is {distance:.1} from the base, inside its minimum reach of {min_reach:.1}")]
+    TooClose { arm: String, distance: Millimetres, min_reach: Millimetres },
+    #[error("`{arm}`: {speed:.1} is above the limit of {limit:.1}")]
+    TooFast { arm: String, speed: MillimetresPerSecond, limit: MillimetresPerSecond },
+    #[error("`{arm}`: a speed must be positive and finite, not {speed}")]
+    BadSpeed { arm: String, speed: MillimetresPerSecond },
+    #[error("`{arm}`: a joint speed is a fraction in (0, 1] of the top speed, not {fraction}")]
+    BadSpeedFraction { arm: String, fraction: f64 },
+    #[error("`{arm}`: the target pose is not finite")]
+    NotFinite { arm: String },
+    #[error("`{arm}`: a probe travel of {travel:.1} is outside (0, {limit:.1}]")]
+    BadTravel { arm: String, travel: Millimetres, limit: Millimetres },
+    #[error("`{arm}`: a contact force of {force:.1} is outside (0, {limit:.1}]")]
+    BadForce { arm: String, force: Newtons, limit: Newtons },
+    #[error("`{arm}` keeps its tool level (a 4-axis arm), but the target tilts it by {tilt:.1}")]
+    Tilted { arm: String, tilt: Degrees },
+}
+
+/// The tilt a localization may leave in a 4-axis arm's target, which the executor levels: a
+/// station found tilted by less than this is still reached level (the arm cannot follow the
+/// tilt), a target tilted by more is the protocol's mistake and refused.
+pub const LEVELLED_TILT: Degrees = Degrees::new(1.0);
+
+/// The same position, turned about z only: the heading of the pose's x axis (or, for a pose
+/// whose x axis points straight up or down, of its y axis), with no roll or pitch.
+pub fn level(pose: &Pose) -> Pose {
+    let x = pose.rotation * Vector3::x();
+    let heading = if x.xy().norm() > 1e-9 {
+        x.y.atan2(x.x)
+    } else {
+        let y = pose.rotation * Vector3::y();
+        y.y.atan2(y.x) - std::f64::consts::FRAC_PI_2
+    };
+    Pose::from_parts(pose.translation, nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, heading))
+}
+
+/// How far a pose's tool axis is tilted from the base's z axis: zero for a pose that only turns
+/// about z (what a 4-axis arm can do), 180° for one turned upside down.
+pub fn tilt(pose: &Pose) -> Degrees {
+    let z = pose.rotation * Vector3::z();
+    Degrees::new(z.z.clamp(-1.0, 1.0).acos().to_degrees())
+}

@@ -1,0 +1,261 @@
+//! Resolution, checking and planning of Lab programs: the pure half of the interpreter (no
+//! async runtime, no threads, no clock, no signals; the runtime crate runs what this one plans).
+//!
+//! The pipeline is `text → Loaded → Checked → Plan`:
+//! [`loader::load`] parses the root file and everything it imports; [`check`] resolves names,
+//! checks the lab and every protocol and collects all diagnostics; [`Checked::plan`] compiles one
+//! protocol of a clean program to a [`plan::Plan`]. Nothing here does I/O except through the
+//! [`loader::FileSystem`] the caller passes, and nothing here renders diagnostics.
+
+pub mod bounds;
+pub mod check;
+pub mod claims;
+pub mod codes;
+pub mod eval;
+pub mod frames;
+pub mod generate;
+pub mod lab;
+pub mod loader;
+pub mod motion;
+pub mod plan;
+pub mod schema;
+pub mod script;
+pub mod source;
+pub mod stdlib;
+pub mod symbols;
+pub mod types;
+pub mod units;
+pub mod value;
+
+use labflow_grammar::{Diagnostic, FileId, Severity};
+use loader::{FileSystem, Loaded};
+use plan::{Plan, PlanError};
+use source::SourceMap;
+use std::collections::HashMap;
+use std::path::Path;
+use symbols::{Reference, Symbols};
+
+pub use labflow_cell as cell;
+pub use labflow_cell::model;
+pub use labflow_grammar as grammar;
+
+/// A program after checking: every diagnostic, and what the checker resolved.
+pub struct Checked {
+    pub sources: SourceMap,
+    pub loaded: Loaded,
+    pub symbols: Symbols,
+    pub lab: model::Lab,
+    /// Sorted by position; each problem once.
+    pub diagnostics: Vec<Diagnostic>,
+    /// Uses of names and their declarations, for editors.
+    pub references: Vec<Reference>,
+    /// The type of every expression, by span, for editors' hover.
+    pub types: Vec<(labflow_grammar::Span, types::Ty)>,
+}
+
+impl Checked {
+    pub fn errors(&self) -> usize {
+        self.diagnostics.iter().filter(|d| d.severity == Severity::Error).count()
+    }
+
+    pub fn warnings(&self) -> usize {
+        self.diagnostics.iter().filter(|d| d.severity == Severity::Warning).count()
+    }
+
+    /// The protocols of the root file.
+    pub fn protocols(&self) -> Vec<&labflow_grammar::ast::Protocol> {
+        self.symbols.protocols.iter().filter(|p| p.module == 0).map(|p| &p.protocol).collect()
+    }
+
+    /// Compiles a protocol of the root file to a plan. `protocol` may be omitted when the file
+    /// has one; `params` override defaults, each value written as in the language (`3`, `5 mm`).
+    pub fn plan(&self, protocol: Option<&str>, params: &[(String, String)]) -> Result<Plan, PlanError> {
+        self.plan_with(protocol, params, false)
+    }
+
+    /// As [`Checked::plan`]; with `allow_unchecked`, a program the checker gave up on (`E0003`,
+    /// and no other error) is planned all the same, on the user's explicit word.
+    pub fn plan_with(&self, protocol: Option<&str>, params: &[(String, String)], allow_unchecked: bool) -> Result<Plan, PlanError> {
+        let unchecked_only = self.diagnostics.iter().filter(|d| d.is_error()).all(|d| d.code == "E0003");
+        if self.errors() > 0 && !(allow_unchecked && unchecked_only) {
+            return Err(if unchecked_only { PlanError::Unchecked } else { PlanError::NotChecked(self.errors()) });
+        }
+        let candidates = self.protocols();
+        let names: Vec<String> = candidates.iter().map(|p| p.name.name.clone()).collect();
+        let chosen = match protocol {
+            Some(name) => candidates
+                .iter()
+                .find(|p| p.name.name == name)
+                .ok_or_else(|| PlanError::UnknownProtocol { name: name.to_string(), available: names.clone() })?,
+            None => match candidates.as_slice() {
+                [] => return Err(PlanError::NoProtocol),
+                [one] => one,
+                _ => return Err(PlanError::Ambiguous(names)),
+            },
+        };
+        let declared: Vec<&str> = chosen.params.iter().map(|p| p.name.name.as_str()).collect();
+        for (name, _) in params {
+            if !declared.contains(&name.as_str()) {
+                return Err(PlanError::UnknownParam { name: name.clone(), available: declared.iter().map(|s| s.to_string()).collect() });
+            }
+        }
+        let mut plan_params = Vec::new();
+        let mut values: HashMap<String, types::Typed> = HashMap::new();
+        for param in &chosen.params {
+            let mut scratch = check::Checker::new(&self.lab, &self.symbols, 0, 0);
+            let ty = scratch.type_expr(&param.ty).unwrap_or(types::Ty::Unknown);
+            let given = params.iter().rev().find(|(n, _)| *n == param.name.name).map(|(_, v)| v.as_str());
+            let typed = match (given, &param.default) {
+                (Some(text), _) => {
+                    let expr = labflow_grammar::parse_expression(FileId(u32::MAX), text)
+                        .map_err(|d| PlanError::BadParam { name: param.name.name.clone(), message: d.message })?;
+                    evaluate_constant(&self.lab, &self.symbols, &expr)
+                        .map_err(|message| PlanError::BadParam { name: param.name.name.clone(), message })?
+                }
+                (None, Some(default)) => evaluate_constant(&self.lab, &self.symbols, default)
+                    .map_err(|message| PlanError::BadParam { name: param.name.name.clone(), message })?,
+                (None, None) => {
+                    return Err(PlanError::BadParam {
+                        name: param.name.name.clone(),
+                        message: format!("it has no default; give it with --param {}=VALUE", param.name.name),
+                    })
+                }
+            };
+            if !typed.ty.fits(&ty) {
+                return Err(PlanError::BadParam { name: param.name.name.clone(), message: format!("expected a {ty}, got a {}", typed.ty) });
+            }
+            let value = typed.value.as_ref().and_then(plan::param_value).ok_or_else(|| PlanError::BadParam {
+                name: param.name.name.clone(),
+                message: "the value must be known before the run".to_string(),
+            })?;
+            plan_params.push(plan::Param { name: param.name.name.clone(), ty: plan::type_name(&ty), value });
+            values.insert(param.name.name.clone(), typed);
+        }
+        // The values a run will have go through the same checks as the source: `--param t=-5s`
+        // is refused here as `wait -5 s` would be.
+        let module = self.symbols.protocols.iter().find(|p| std::ptr::eq(&p.protocol, *chosen)).map_or(0, |p| p.module);
+        let mut checker = check::Checker::new(&self.lab, &self.symbols, module, check::FUEL);
+        checker.protocol_with(chosen, &values);
+        let rejected: Vec<Diagnostic> = checker
+            .diagnostics
+            .into_iter()
+            .filter(|d| d.is_error() && !(allow_unchecked && d.code == "E0003"))
+            .map(|d| {
+                let given: Vec<String> = params.iter().map(|(n, v)| format!("{n}={v}")).collect();
+                let with =
+                    if given.is_empty() { "with the parameters' defaults".to_string() } else { format!("with {}", given.join(", ")) };
+                d.with_label(chosen.name.span, with)
+            })
+            .collect();
+        if !rejected.is_empty() {
+            return Err(PlanError::Rejected(rejected));
+        }
+        let mut lowering = plan::Lowering::new(&self.lab, &self.symbols, &self.sources, 0).with_params(&plan_params);
+        let steps = lowering.protocol(chosen);
+        let source = self.sources.get(FileId(0)).map(|f| f.name.clone()).unwrap_or_default();
+        Ok(Plan {
+            format: plan::FORMAT.to_string(),
+            protocol: chosen.name.name.clone(),
+            source,
+            params: plan_params,
+            lab: self.lab.clone(),
+            steps,
+            scripts: self.symbols.compiled_scripts.as_ref().map(|s| s.set.clone()).unwrap_or_default(),
+        })
+    }
+}
+
+/// Evaluates an expression that must be constant (a parameter value).
+fn evaluate_constant(lab: &model::Lab, symbols: &Symbols, expr: &labflow_grammar::ast::Expr) -> Result<types::Typed, String> {
+    let mut diagnostics = Vec::new();
+    let mut references = Vec::new();
+    let mut names = lab::LabNames { symbols, module: 0, station: None, references: &mut references };
+    let typed = eval::Eval { lab, names: &mut names, diagnostics: &mut diagnostics, types: None }.expr(expr);
+    if let Some(first) = diagnostics.first() {
+        return Err(first.message.clone());
+    }
+    if typed.value.is_none() {
+        return Err("the value must be known before the run".to_string());
+    }
+    Ok(typed)
+}
+
+/// A protocol run with its parameters' defaults, checked with those values: the errors that only
+/// the values show (a negative wait, a reach), each labelled with the default that causes it. A
+/// protocol with a parameter that has no default has no such run.
+fn check_defaults(lab: &model::Lab, symbols: &Symbols, item: &symbols::ProtocolItem) -> Vec<Diagnostic> {
+    let protocol = &item.protocol;
+    if protocol.params.is_empty() {
+        return Vec::new();
+    }
+    let mut values = HashMap::new();
+    for param in &protocol.params {
+        let Some(default) = &param.default else { return Vec::new() };
+        match evaluate_constant(lab, symbols, default) {
+            Ok(typed) => {
+                values.insert(param.name.name.clone(), typed);
+            }
+            Err(_) => return Vec::new(),
+        }
+    }
+    let mut checker = check::Checker::new(lab, symbols, item.module, check::FUEL);
+    checker.protocol_with(protocol, &values);
+    let spans: Vec<_> = protocol.params.iter().filter_map(|p| p.default.as_ref().map(|d| d.span)).collect();
+    checker
+        .diagnostics
+        .into_iter()
+        .filter(|d| d.is_error() && d.code != "E0003")
+        .map(|d| spans.iter().fold(d, |d, span| d.with_label(*span, "with this default")))
+        .collect()
+}
+
+/// Checks a program whose root file has already been read.
+pub fn check(root_name: &str, root_text: &str, root_path: Option<&Path>, fs: &dyn FileSystem) -> Checked {
+    let loaded = loader::load(root_name, root_text, root_path, fs);
+    check_loaded(loaded)
+}
+
+/// Checks a program whose root file is already parsed (see [`loader::load_with_tree`]).
+pub fn check_tree(root_name: &str, root_text: &str, root_path: Option<&Path>, fs: &dyn FileSystem, tree: grammar::ast::Module) -> Checked {
+    check_loaded(loader::load_with_tree(root_name, root_text, root_path, fs, Some(tree)))
+}
+
+/// Reads and checks a file. Fails only when the root file cannot be read.
+pub fn check_file(path: &Path, fs: &dyn FileSystem) -> std::io::Result<Checked> {
+    let text = fs.read(path)?;
+    Ok(check(&path.display().to_string(), &text, Some(path), fs))
+}
+
+pub fn check_loaded(loaded: Loaded) -> Checked {
+    let mut diagnostics = loaded.diagnostics.clone();
+    let mut references = Vec::new();
+    let mut types = Vec::new();
+    let mut symbols = symbols::collect(&loaded, &mut diagnostics, &mut references);
+    let lab = lab::LabBuilder { symbols: &symbols, diagnostics: &mut diagnostics, references: &mut references, types: &mut types }.build();
+    let scripts = script::compile::compile(&loaded, &symbols, &lab, &mut diagnostics);
+    symbols.compiled_scripts = Some(std::sync::Arc::new(scripts));
+    let mut fuel = check::FUEL;
+    for item in &symbols.protocols {
+        let mut checker = check::Checker::new(&lab, &symbols, item.module, fuel);
+        checker.protocol(&item.protocol);
+        fuel = checker.fuel_left();
+        diagnostics.append(&mut checker.diagnostics);
+        references.append(&mut checker.references);
+        types.append(&mut checker.types);
+        diagnostics.extend(check_defaults(&lab, &symbols, item));
+    }
+    diagnostics.sort_by(|a, b| {
+        (a.primary.span.file, a.primary.span.start, a.severity, a.code).cmp(&(
+            b.primary.span.file,
+            b.primary.span.start,
+            b.severity,
+            b.code,
+        ))
+    });
+    diagnostics.dedup_by(|a, b| a.code == b.code && a.primary.span == b.primary.span);
+    references.sort_by_key(|r| (r.use_span.file, r.use_span.start));
+    references.dedup();
+    types.sort_by_key(|(span, _)| (span.file, span.start, std::cmp::Reverse(span.end)));
+    types.dedup_by(|a, b| a.0 == b.0);
+    Checked { sources: loaded.sources.clone(), loaded, symbols, lab, diagnostics, references, types }
+}

@@ -1,0 +1,155 @@
+//! Values at run time (the runtime evaluates plan expressions to them; script calls at check
+//! time use them too).
+//!
+//! Quantities are in the canonical units of `units` (mm, s, deg, kg, px, and kg·mm/s² for
+//! force), poses are isometries in millimetres with their frame.
+
+use crate::model::Frame;
+use crate::plan::{PlanPose, PlanValue};
+use crate::types::Kind;
+use crate::units::{find_unit, Dim};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum RtValue {
+    Bool(bool),
+    Count(u64),
+    Number(f64),
+    Text(String),
+    Quantity {
+        value: f64,
+        dim: Dim,
+    },
+    Pose {
+        pose: Isometry3<f64>,
+        frame: Option<Frame>,
+    },
+    Point {
+        point: Point3<f64>,
+        frame: Option<Frame>,
+    },
+    /// x, y, z (mm), roll, pitch, yaw (deg).
+    Offset([f64; 6]),
+    Tuple(Vec<RtValue>),
+    List(Vec<RtValue>),
+    /// Values by text key, from a script function.
+    Map(std::collections::BTreeMap<String, RtValue>),
+    Entity {
+        kind: Kind,
+        name: String,
+    },
+    /// A decoded QR code and where to pick it, in its zone's frame.
+    Detection {
+        label: String,
+        pose: Isometry3<f64>,
+        frame: Frame,
+    },
+    Filter(f64),
+}
+
+impl RtValue {
+    pub fn describe(&self) -> String {
+        match self {
+            RtValue::Bool(b) => b.to_string(),
+            RtValue::Count(n) => n.to_string(),
+            RtValue::Number(x) => crate::units::format_float(*x),
+            RtValue::Text(t) => t.clone(),
+            RtValue::Quantity { value, dim } => {
+                let unit = dim.canonical_unit();
+                let shown = if *dim == Dim::FORCE { value / 1000.0 } else { *value };
+                format!("{} {unit}", crate::units::format_float(shown))
+            }
+            RtValue::Pose { pose, frame } => {
+                let t = pose.translation.vector;
+                let (r, p, y) = pose.rotation.euler_angles();
+                let frame = frame.as_ref().map(|f| format!(" in {f}")).unwrap_or_default();
+                format!(
+                    "pose(x: {:.2} mm, y: {:.2} mm, z: {:.2} mm, roll: {:.2} deg, pitch: {:.2} deg, yaw: {:.2} deg){frame}",
+                    t.x,
+                    t.y,
+                    t.z,
+                    r.to_degrees(),
+                    p.to_degrees(),
+                    y.to_degrees()
+                )
+            }
+            RtValue::Point { point, frame } => {
+                let frame = frame.as_ref().map(|f| format!(" in {f}")).unwrap_or_default();
+                format!("({:.2}, {:.2}, {:.2}) mm{frame}", point.x, point.y, point.z)
+            }
+            RtValue::Offset(o) => format!("offset({:?})", o),
+            RtValue::Tuple(items) | RtValue::List(items) => {
+                let parts: Vec<String> = items.iter().map(RtValue::describe).collect();
+                format!("[{}]", parts.join(", "))
+            }
+            RtValue::Map(entries) => {
+                let parts: Vec<String> = entries.iter().map(|(k, v)| format!("\"{k}\": {}", v.describe())).collect();
+                format!("{{{}}}", parts.join(", "))
+            }
+            RtValue::Entity { name, .. } => name.clone(),
+            RtValue::Detection { label, .. } => format!("QR \"{label}\""),
+            RtValue::Filter(k) => format!("iqr({k})"),
+        }
+    }
+
+    /// A quantity in a unit type, when it has that unit's dimension (`speed 25 cm/s` is 250 mm/s).
+    pub fn in_unit<U: labflow_cell::units::Unit>(&self) -> Option<U> {
+        match self {
+            RtValue::Quantity { value, dim } => crate::units::Quantity { value: crate::units::Num::Float(*value), dim: *dim }.to::<U>(),
+            _ => None,
+        }
+    }
+
+    pub fn as_f64(&self) -> Option<f64> {
+        match self {
+            RtValue::Count(n) => Some(*n as f64),
+            RtValue::Number(x) => Some(*x),
+            RtValue::Quantity { value, .. } => Some(*value),
+            _ => None,
+        }
+    }
+}
+
+/// Converts a plan constant.
+pub fn from_plan(value: &PlanValue) -> RtValue {
+    match value {
+        PlanValue::Bool { value } => RtValue::Bool(*value),
+        PlanValue::Text { value } => RtValue::Text(value.clone()),
+        PlanValue::Count { value } => RtValue::Count(*value),
+        PlanValue::Number { value } => RtValue::Number(*value),
+        PlanValue::Quantity { value, unit } => match find_unit(unit) {
+            Some(u) => RtValue::Quantity { value: value * u.factor.0 as f64 / u.factor.1 as f64, dim: u.dim },
+            None => RtValue::Quantity { value: *value, dim: Dim::NONE },
+        },
+        PlanValue::Pose { pose } => RtValue::Pose { pose: plan_pose(pose), frame: pose.frame.clone() },
+        PlanValue::Point { x, y, z, frame } => RtValue::Point { point: Point3::new(*x, *y, *z), frame: frame.clone() },
+        PlanValue::Offset { x, y, z, roll, pitch, yaw } => RtValue::Offset([*x, *y, *z, *roll, *pitch, *yaw]),
+        PlanValue::Tuple { items } => RtValue::Tuple(items.iter().map(from_plan).collect()),
+        PlanValue::List { items } => RtValue::List(items.iter().map(from_plan).collect()),
+        PlanValue::Entity { kind, name } => RtValue::Entity { kind: *kind, name: name.clone() },
+        PlanValue::Filter { iqr } => RtValue::Filter(*iqr),
+    }
+}
+
+pub fn plan_pose(p: &PlanPose) -> Isometry3<f64> {
+    isometry(p.x, p.y, p.z, p.roll, p.pitch, p.yaw)
+}
+
+/// mm and degrees, rotation R = Rz(yaw)·Ry(pitch)·Rx(roll).
+pub fn isometry(x: f64, y: f64, z: f64, roll: f64, pitch: f64, yaw: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(roll.to_radians(), pitch.to_radians(), yaw.to_radians()),
+    )
+}
+
+/// `pose + offset`: translation along the frame's axes, rotation after the pose's own.
+pub fn apply_offset(pose: &Isometry3<f64>, offset: &[f64; 6], sign: f64) -> Isometry3<f64> {
+    let delta = UnitQuaternion::from_euler_angles(
+        (sign * offset[3]).to_radians(),
+        (sign * offset[4]).to_radians(),
+        (sign * offset[5]).to_radians(),
+    );
+    let t = pose.translation.vector + nalgebra::Vector3::new(offset[0], offset[1], offset[2]) * sign;
+    Isometry3::from_parts(Translation3::from(t), pose.rotation * delta)
+}

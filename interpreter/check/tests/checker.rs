@@ -1,0 +1,408 @@
+//! What the checker proves, case by case: for each property a program that must pass and
+//! programs that must fail, including the paths through branches, loops and recover blocks.
+//! Tests are data: one `check(source, expected codes)` helper.
+
+use labflow_check::loader::FileSystem;
+use labflow_check::units::{Dim, Num, Quantity, Ratio};
+use std::path::Path;
+
+struct NoFiles;
+
+impl FileSystem for NoFiles {
+    fn read(&self, path: &Path) -> std::io::Result<String> {
+        Err(std::io::Error::new(std::io::ErrorKind::NotFound, format!("{} is not here", path.display())))
+    }
+}
+
+/// Checks `source` and asserts the codes of its diagnostics, in source order.
+#[track_caller]
+fn check(source: &str, expected: &[&str]) {
+    let checked = labflow_check::check("test.lab", source, None, &NoFiles);
+    let codes: Vec<&str> = checked.diagnostics.iter().map(|d| d.code).collect();
+    let messages: Vec<String> = checked.diagnostics.iter().map(|d| format!("{}: {}", d.code, d.message)).collect();
+    assert_eq!(codes, expected, "{messages:#?}");
+}
+
+/// A fixed cell: one UR5e on the table, a rack.
+const CELL: &str = r#"
+use std::arms::ur5e
+use std::labware::{microplate_96, microplate_384}
+lab cell {
+  arm r1: ur5e { mount: pose() in world, gripper: fingers { open: 130 mm } }
+  storage rack { at: pose(x: 300 mm, y: -200 mm, z: 50 mm) in world, holds: 5 of microplate_96 }
+  storage shelf { at: pose(x: 300 mm, y: 200 mm, z: 50 mm) in world }
+}
+"#;
+
+/// A mobile cell: two arms on a base, two stations.
+const MOBILE: &str = r#"
+use std::arms::gofa_crb15000
+use std::bases::mir250
+use std::labware::microplate_96
+use std::instruments::plate_sealer
+lab cell {
+  base simo: mir250 { arms: [r1, r2] }
+  arm r1: gofa_crb15000 { mount: pose(y: 250 mm) in world, tool: probe { tip: 10 mm }, camera: wrist }
+  arm r2: gofa_crb15000 { mount: pose(y: -250 mm) in world, gripper: fingers { open: 130 mm } }
+  camera wrist { }
+  storage rack { at: pose(x: 300 mm, y: -450 mm, z: 150 mm) in world, holds: 5 of microplate_96 }
+  station a: plate_sealer {
+    dock: "a", vl_marker: 1
+    at: pose(x: 600 mm) in world
+    marker: aruco(id: 1, size: 30 mm, dict: "4x4_50")
+    touch in marker {
+      top: (10, 10, 0) mm, (90, 10, 0) mm, (50, 80, 0) mm
+      front: (10, -5, -20) mm, (90, -5, -20) mm
+      side: (105, 40, -20) mm
+    }
+    handover: pose(x: -60 mm, y: -100 mm) in inst
+  }
+  station b: plate_sealer {
+    dock: "b"
+    marker: aruco(id: 2, size: 30 mm, dict: "4x4_50")
+    handover: pose(x: -60 mm) in inst
+  }
+}
+"#;
+
+fn with(cell: &str, protocol: &str) -> String {
+    format!("{cell}\n{protocol}")
+}
+
+/// A full visit of station `a`, handled so that recovery warnings stay out of the way.
+const VISIT_A: &str = r#"
+protocol p() {
+  repeat 1 {
+    pick plate: microplate_96 from rack with r2
+    goto a
+    localize a using cv + touch with r1
+    a.receive
+    place plate at a.handover with r2
+    a.run
+    a.give
+    pick plate from a.handover with r2
+    place plate at rack with r2
+  } recover { log "stopped" }
+}
+"#;
+
+// --- 1. names ----------------------------------------------------------------------------------
+
+#[test]
+fn names_resolve() {
+    // A move can fail (a protective stop): with nothing to handle it, W0601 says the run stops.
+    check(&with(CELL, "protocol p() { move r1 to rack.at }"), &["W0601"]);
+    check(&with(CELL, "protocol p() { move r1 to rack.at recover { log \"stopped\" } }"), &[]);
+}
+
+#[test]
+fn unknown_names_are_errors_with_suggestions() {
+    let checked = labflow_check::check("t.lab", &with(CELL, "protocol p() { move r1 to rakc.at recover { log \"x\" } }"), None, &NoFiles);
+    assert_eq!(checked.diagnostics.len(), 1);
+    assert_eq!(checked.diagnostics[0].code, "E0101");
+    assert_eq!(checked.diagnostics[0].hint.as_deref(), Some("did you mean `rack`?"));
+}
+
+#[test]
+fn duplicates_are_errors() {
+    check("lab cell { button go { input: 1 } button go { input: 2 } }", &["E0102"]);
+    check("protocol p() { wait 1 s } protocol p() { wait 2 s }", &["E0102"]);
+    check("protocol p(n: count, n: count) { wait 1 s }", &["E0102"]);
+}
+
+#[test]
+fn all_problems_are_collected_not_just_the_first() {
+    check(&with(CELL, "protocol p() {\n log rakc\n wait 5 sec\n let t = 5 mm + 2 s\n}"), &["E0101", "E0204", "E0203"]);
+}
+
+// --- 2. types and units ---------------------------------------------------------------------------
+
+#[test]
+fn a_reach_must_be_a_length() {
+    check("lab cell { arm r1 { reach: 900 mm } }", &[]);
+    check("lab cell { arm r1 { reach: 90 deg } }", &["E0202"]);
+    check("lab cell { arm r1 { reach: 900 } }", &["E0208"]);
+}
+
+#[test]
+fn mixed_units_of_one_dimension_add_exactly() {
+    check("protocol p() { wait 6 min + 20 s }", &[]);
+    check("protocol p() { assert 6 min + 20 s == 380 s, \"exact\" }", &[]);
+    check("protocol p() { assert 1.5 mm + 2 cm == 21.5 mm }", &[]);
+    // Independently: 6 min = 360 s, so the sum is exactly the rational 380.
+    let sum = Quantity::from_literal("6", "min").unwrap().value.plus(Quantity::from_literal("20", "s").unwrap().value);
+    assert_eq!(sum, Num::Exact(Ratio::integer(380)));
+    assert_eq!(Quantity::from_literal("250", "mm/s").unwrap().dim, Dim::SPEED);
+}
+
+#[test]
+fn different_dimensions_do_not_mix() {
+    check("protocol p() { let x = 5 mm + 2 s }", &["E0203"]);
+    check("protocol p() { if 5 mm > 2 s { wait 1 s } }", &["E0203"]);
+    check("protocol p() { wait 10 mm }", &["E0202"]);
+    check("protocol p() { wait 10 }", &["E0208"]);
+    check("protocol p() { let speed: speed = 250 mm / 1 s }", &[]);
+    check("protocol p() { let speed: speed = 250 mm }", &["E0202"]);
+}
+
+#[test]
+fn parameters_have_types() {
+    check("protocol p(n: count = 3, gap: length = 5 mm) { repeat n { wait 1 s } }", &[]);
+    check("protocol p(gap: length = 5 s) { wait 1 s }", &["E0202"]);
+    check("protocol p(n: integer) { wait 1 s }", &["E0206"]);
+}
+
+// --- 3. frames --------------------------------------------------------------------------------------
+
+#[test]
+fn poses_in_linked_frames_are_usable() {
+    check(&with(CELL, "protocol p() { repeat 1 { move r1 to pose(x: 100 mm) in r1.base\n move r1 to pose(x: 100 mm) in world } recover { log \"x\" } }"), &[]);
+}
+
+#[test]
+fn a_frame_no_transform_links_to_the_arm_is_an_error() {
+    let cell = "use std::arms::mg400\nlab cell { arm mg: mg400 { } arm ur: mg400 { mount: pose() in world } }";
+    check(&with(cell, "protocol p() { move mg to pose(x: 100 mm) in world recover { log \"x\" } }"), &["E0301"]);
+    check(&with(cell, "protocol p() { move ur to pose(x: 100 mm) in mg.base recover { log \"x\" } }"), &["E0301"]);
+    check(&with(cell, "protocol p() { move mg to pose(x: 100 mm) in mg.base recover { log \"x\" } }"), &[]);
+}
+
+#[test]
+fn station_frames_are_known_only_after_localize() {
+    check(&with(MOBILE, VISIT_A), &[]);
+    let early = VISIT_A.replace("    localize a using cv + touch with r1\n", "");
+    check(&with(MOBILE, &early), &["E0302", "E0302"]);
+}
+
+#[test]
+fn station_frames_go_stale_when_the_base_moves() {
+    let stale = VISIT_A.replace("    a.receive\n", "    goto b\n    goto a\n    a.receive\n");
+    check(&with(MOBILE, &stale), &["E0303", "E0303"]);
+    let relocalized = VISIT_A.replace("    a.receive\n", "    goto b\n    goto a\n    localize a using cv with r1\n    a.receive\n");
+    check(&with(MOBILE, &relocalized), &[]);
+}
+
+#[test]
+fn localization_on_only_one_branch_is_not_enough() {
+    // The condition is always false, so the block never runs (W0705) and `a` is never localized.
+    let branch = VISIT_A.replace("    localize a using cv + touch with r1\n", "    if true and false { localize a using cv with r1 }\n");
+    check(&with(MOBILE, &branch), &["W0705", "E0302", "E0302"]);
+}
+
+#[test]
+fn a_pose_needs_a_frame() {
+    check(&with(CELL, "protocol p() { move r1 to pose(x: 100 mm) recover { log \"x\" } }"), &["E0304"]);
+    check(&with(CELL, "protocol p() { move r1 to pose(x: 100 mm) in wrld recover { log \"x\" } }"), &["E0304"]);
+}
+
+// --- 4. state ----------------------------------------------------------------------------------------
+
+const HANDLED: &str = "} recover { log \"stopped\" }\n}";
+
+fn handled(body: &str) -> String {
+    format!("protocol p(flag: bool = true) {{\n  repeat 1 {{\n{body}\n  {HANDLED}")
+}
+
+#[test]
+fn pick_then_place_is_fine() {
+    check(&with(CELL, &handled("pick plate: microplate_96 from rack with r1\nplace plate at shelf with r1")), &[]);
+}
+
+#[test]
+fn place_from_an_empty_gripper_is_an_error() {
+    check(&with(CELL, &handled("place plate at shelf with r1")), &["E0401", "E0101"]);
+    check(
+        &with(CELL, &handled("pick plate: microplate_96 from rack with r1\nplace plate at shelf with r1\nplace plate at rack with r1")),
+        &["E0401"],
+    );
+}
+
+#[test]
+fn pick_into_a_full_gripper_is_an_error() {
+    check(&with(CELL, &handled("pick a: microplate_96 from rack with r1\npick b: microplate_96 from rack with r1")), &["E0402"]);
+}
+
+#[test]
+fn gripper_state_joins_across_branches() {
+    // Picked on one branch only: the place may find the gripper empty.
+    check(&with(CELL, &handled("if flag { pick plate: microplate_96 from rack with r1 }\nplace plate at shelf with r1")), &["E0401"]);
+    // Picked on both branches: fine.
+    check(
+        &with(CELL, &handled("pick plate: microplate_96 from rack with r1\nif flag { place plate at shelf with r1 } else { place plate at rack with r1 }")),
+        &[],
+    );
+}
+
+#[test]
+fn gripper_state_is_tracked_around_loops() {
+    // Each iteration picks and places: fine however often it runs.
+    check(&with(CELL, "protocol p(n: count = 3) { repeat n { pick plate: microplate_96 from rack with r1\n place plate at shelf with r1 } recover { log \"x\" } }"), &[]);
+    // Picked in the loop, never placed: the second iteration picks into a full gripper.
+    check(
+        &with(CELL, "protocol p(n: count = 3) { repeat n { pick plate: microplate_96 from rack with r1 } recover { log \"x\" } }"),
+        &["E0402"],
+    );
+}
+
+#[test]
+fn gripper_state_is_tracked_into_recover_blocks() {
+    // The recover runs after the pick may have failed: the gripper may be empty there.
+    check(
+        &with(CELL, "protocol p() { repeat 1 { pick plate: microplate_96 from rack with r1\n place plate at shelf with r1 } recover { place plate at rack with r1 } }"),
+        &["E0401", "W0601"],
+    );
+}
+
+#[test]
+fn labware_must_match_the_storage() {
+    check(&with(CELL, &handled("pick plate: microplate_384 from rack with r1\nplace plate at shelf with r1")), &["E0201"]);
+}
+
+#[test]
+fn instruments_follow_receive_place_run_give_pick() {
+    check(&with(MOBILE, VISIT_A), &[]);
+    let without_receive = VISIT_A.replace("    a.receive\n", "");
+    check(&with(MOBILE, &without_receive), &["E0404"]);
+    let run_twice = VISIT_A.replace("    a.run\n", "    a.run\n    a.run\n");
+    check(&with(MOBILE, &run_twice), &["E0404"]);
+    let pick_early = VISIT_A.replace("    a.give\n", "");
+    check(&with(MOBILE, &pick_early), &["E0404"]);
+}
+
+#[test]
+fn instrument_order_holds_around_loops() {
+    // Three full visits in a row are fine; a loop that leaves the instrument loaded is not.
+    let three = VISIT_A.replace("repeat 1 {", "repeat 3 {");
+    check(&with(MOBILE, &three), &[]);
+    let leaves_loaded = VISIT_A
+        .replace("    a.give\n    pick plate from a.handover with r2\n    place plate at rack with r2\n", "")
+        .replace("repeat 1 {", "repeat 2 {");
+    // The second cycle's `receive` finds the sealer done, its plate never given back.
+    check(&with(MOBILE, &leaves_loaded), &["E0404"]);
+}
+
+// --- 5. reach -----------------------------------------------------------------------------------------
+
+#[test]
+fn targets_inside_the_envelope_pass() {
+    check(&with(CELL, "protocol p() { move r1 to pose(x: 600 mm, y: 300 mm) in world recover { log \"x\" } }"), &[]);
+}
+
+#[test]
+fn a_static_target_out_of_reach_is_an_error_with_the_distance() {
+    let checked = labflow_check::check(
+        "t.lab",
+        &with(CELL, "protocol p() { move r1 to pose(x: 600 mm, y: 800 mm) in world recover { log \"x\" } }"),
+        None,
+        &NoFiles,
+    );
+    assert_eq!(checked.diagnostics.len(), 1);
+    let d = &checked.diagnostics[0];
+    assert_eq!(d.code, "E0501");
+    // √(600² + 800²) = 1000 mm, beyond the UR5e's 850 mm.
+    assert!(d.message.contains("1000 mm") && d.message.contains("850 mm"), "{}", d.message);
+}
+
+#[test]
+fn reach_is_measured_from_the_arms_own_mount() {
+    // r2 stands at y = -250 mm: a point at y = +690 mm is 940 mm away (the GoFa reaches 950 mm:
+    // within 5 % of the edge), and its approach 50 mm above is √(940² + 50²) = 941.3 mm away,
+    // still in reach. At y = +700 mm the point is 950 mm away, in reach, but its approach is
+    // √(950² + 50²) = 951.3 mm away, beyond it; at y = +750 mm both are out.
+    let near = "protocol p() { repeat 1 { pick plate: microplate_96 from rack with r2\n place plate at pose(y: 690 mm) in world with r2 } recover { log \"x\" } }";
+    check(&with(MOBILE, near), &["W0502"]);
+    let edge = near.replace("y: 690 mm", "y: 700 mm");
+    let checked = labflow_check::check("t.lab", &with(MOBILE, &edge), None, &NoFiles);
+    let approach = checked.diagnostics.iter().find(|d| d.code == "E0501").expect("the approach is out of reach");
+    assert!(approach.message.contains("approach 50 mm above") && approach.message.contains("951.3 mm"), "{}", approach.message);
+    let far = near.replace("y: 690 mm", "y: 750 mm");
+    check(&with(MOBILE, &far), &["E0501"]);
+}
+
+#[test]
+fn arm_models_carry_their_published_reach() {
+    for (model, reach) in [("ur5e", 850.0), ("mg400", 440.0), ("gofa_crb15000", 950.0)] {
+        let source = format!("use std::arms::{model}\nlab c {{ arm a: {model} {{ mount: pose() in world }} }}");
+        let checked = labflow_check::check("t.lab", &source, None, &NoFiles);
+        assert!(checked.diagnostics.is_empty());
+        assert_eq!(checked.lab.arms[0].reach.get(), reach, "{model}");
+    }
+}
+
+#[test]
+fn a_touch_layout_that_cannot_meet_the_tolerance_warns_with_the_figure() {
+    let cramped = MOBILE
+        .replace("(90, 10, 0) mm, (50, 80, 0) mm", "(14, 10, 0) mm, (12, 14, 0) mm")
+        .replace("(90, -5, -20) mm", "(14, -5, -20) mm")
+        .replace("(105, 40, -20) mm", "(16, 12, -20) mm");
+    let checked = labflow_check::check("t.lab", &with(&cramped, VISIT_A), None, &NoFiles);
+    let codes: Vec<&str> = checked.diagnostics.iter().map(|d| d.code).collect();
+    assert_eq!(codes, ["W0308"], "{:?}", checked.diagnostics);
+    assert!(checked.diagnostics[0].message.contains("predicted to place within"), "{}", checked.diagnostics[0].message);
+    // A loop whose count is a parameter is checked to a fixed point over several passes, of which
+    // only the last keeps its diagnostics: the warning must survive that too.
+    let looped = VISIT_A.replace("protocol p() {\n  repeat 1 {", "protocol p(n: count = 5) {\n  repeat n {");
+    assert_ne!(looped, VISIT_A);
+    let checked = labflow_check::check("t.lab", &with(&cramped, &looped), None, &NoFiles);
+    let codes: Vec<&str> = checked.diagnostics.iter().map(|d| d.code).collect();
+    assert_eq!(codes, ["W0308"], "{:?}", checked.diagnostics);
+}
+
+// --- 6. recovery coverage ----------------------------------------------------------------------
+
+#[test]
+fn steps_that_can_fail_need_a_handler() {
+    check(&with(CELL, "protocol p() { pick plate: microplate_96 from rack with r1\n place plate at shelf with r1 }"), &["W0601", "W0601"]);
+    check(&with(CELL, "protocol p() { pick plate: microplate_96 from rack with r1 on failure retry 2 recover { log \"x\" }\n place plate at shelf with r1 recover { log \"y\" } }"), &["E0401"]);
+}
+
+#[test]
+fn a_retry_alone_still_stops_when_it_runs_out() {
+    check(&with(CELL, "protocol p() { repeat 1 { pick plate: microplate_96 from rack with r1 on failure retry 2\n place plate at shelf with r1 } recover { log \"x\" } }"), &[]);
+    check(&with(CELL, "protocol p() { pick plate: microplate_96 from rack with r1 on failure retry 2\n place plate at shelf with r1 on failure retry 1 }"), &["W0601", "W0601"]);
+}
+
+#[test]
+fn steps_that_cannot_fail_need_no_handler() {
+    check("protocol p() { wait 1 s\n log \"hello\" }", &[]);
+    check("protocol p() { wait 1 s recover { log \"never\" } }", &["W0602"]);
+}
+
+// --- robustness of the language itself ------------------------------------------------------------
+
+#[test]
+fn a_parse_error_is_one_diagnostic_in_words() {
+    let checked = labflow_check::check("t.lab", "protocol p() { pick plate from rack wth r2 }", None, &NoFiles);
+    assert_eq!(checked.diagnostics.len(), 1);
+    let d = &checked.diagnostics[0];
+    assert_eq!(d.code, "E0001");
+    assert_eq!(d.message, "expected `with` or an operator, found `wth`");
+    assert_eq!(d.hint.as_deref(), Some("did you mean `with`?"));
+    assert!(!d.message.contains("Rule") && !d.message.contains("positives"));
+    // With nothing to name as expected, the message names the next token, not blank space.
+    let source = "protocol p() {\n  pick from with r1\n}\n";
+    let checked = labflow_check::check("t.lab", source, None, &NoFiles);
+    let d = &checked.diagnostics[0];
+    assert_eq!(d.message, "unexpected `with`");
+    assert_eq!(d.primary.span.start as usize, source.find("with").expect("present"));
+    // Exponents are not in the language; the hint says so, whatever the parser tripped on.
+    for number in ["1e300 mm", "2.5E-3 s", "4e+2 ms"] {
+        let checked = labflow_check::check("t.lab", &format!("protocol p() {{\n  wait {number}\n}}\n"), None, &NoFiles);
+        let d = &checked.diagnostics[0];
+        assert!(matches!(d.code, "E0001" | "E0204"), "{number}: {}", d.code);
+        assert!(d.hint.as_deref().is_some_and(|h| h.contains("exponent")), "{number}: {} / {:?}", d.message, d.hint);
+    }
+}
+
+#[test]
+fn comments_and_doc_comments_are_allowed_everywhere() {
+    let source = "/// The cell.\nlab c { /* inline */ button b { input: 1 } // end\n}\n/// Waits.\nprotocol p() { wait 1 s // why\n}";
+    check(source, &[]);
+}
+
+#[test]
+fn a_unit_must_be_on_the_line_of_its_number() {
+    // `let n = 5` then `s.run` on the next line must not read as `5 s`.
+    let source = "lab c { station s { action beep takes 1 s } }\nprotocol p() { let n = 5\n s.beep recover { log \"x\" } }";
+    check(source, &[]);
+}

@@ -1,0 +1,300 @@
+//! Dry-runs: a plan against the simulated lab, in virtual time, once or many times over.
+//!
+//! A run uses a current-thread tokio runtime with a paused clock, so every wait of the simulated
+//! devices is skipped over instantly while the timeline keeps the virtual times. Monte Carlo runs
+//! draw a fresh world (disturbances, noise, faults) from each seed and spread over threads.
+
+use crate::exec::{ExecOptions, Executor, RunReport};
+use labflow_check::plan::Plan;
+use labflow_drivers::sim::{SimConfig, SimLab, SimReport};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+#[derive(Clone, Debug, Default)]
+pub struct DryRunOptions {
+    pub sim: SimConfig,
+    pub exec: ExecOptions,
+    /// Stop the run (and every simulated device) on Ctrl-C.
+    pub interruptible: bool,
+    /// Changes the simulated lab's devices before the run, e.g. vision that renders each frame
+    /// and runs the real detection on it instead of the noise model.
+    pub customize: Option<SimCustomizer>,
+}
+
+/// A change to the simulated lab's devices, made once the lab is built and before it runs.
+#[derive(Clone)]
+pub struct SimCustomizer(pub std::sync::Arc<dyn Fn(&mut SimLab) + Send + Sync>);
+
+impl std::fmt::Debug for SimCustomizer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SimCustomizer")
+    }
+}
+
+/// One dry-run: what the executor did and what the simulated world saw.
+#[derive(Clone, Debug, Serialize)]
+pub struct DryRun {
+    pub seed: u64,
+    pub run: RunReport,
+    pub world: SimReport,
+    /// The protocol did all it set out to: no failure stopped it or sent it into a `recover`
+    /// block, and every placement and pick was within tolerance.
+    pub success: bool,
+    pub warnings: Vec<String>,
+}
+
+/// Runs the plan once against a simulated lab built from its own lab description.
+pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().start_paused(true).build();
+    let runtime = match runtime {
+        Ok(rt) => rt,
+        Err(e) => {
+            // Without a runtime nothing can run; report it as the run's failure.
+            let failure = crate::exec::Failure {
+                step: 0,
+                kind: "start",
+                location: labflow_check::source::Location { file: plan.source.clone(), line: 0, column: 0, end_line: 0, end_column: 0 },
+                reason: format!("the simulator could not start: {e}"),
+                failure: crate::exec::FailureKind::Mistake,
+                recoverable: false,
+            };
+            let run = RunReport { failure: Some(failure), ..RunReport::default() };
+            return DryRun { seed: options.sim.seed, run, world: SimReport::default(), success: false, warnings: Vec::new() };
+        }
+    };
+    let mut sim = SimLab::new(&plan.lab, options.sim.clone());
+    if let Some(customize) = &options.customize {
+        (customize.0)(&mut sim);
+    }
+    let run = runtime.block_on(async {
+        let mut exec = options.exec.clone();
+        exec.seed = options.sim.seed;
+        if options.interruptible {
+            let cancel = exec.cancel.get_or_insert_with(Default::default).clone();
+            tokio::spawn(async move {
+                if tokio::signal::ctrl_c().await.is_ok() {
+                    cancel.notify_one();
+                }
+            });
+        }
+        let executor = Executor::new(plan, &sim.devices, exec).with_progress(sim.step_started.clone());
+        executor.run().await
+    });
+    let world = sim.report();
+    let success = run.failure.is_none()
+        && run.recovered == 0
+        && world.placements.iter().all(|p| p.within_tolerance)
+        && world.picks.iter().all(|p| p.held)
+        && world.sorted.iter().all(|s| s.correct);
+    let mut warnings = Vec::new();
+    for (arm, fraction) in &run.reach_used {
+        if *fraction > 0.95 {
+            warnings.push(format!("`{arm}` reached {:.1}% of its reach: the margin is under 5%", fraction * 100.0));
+        }
+    }
+    if sim.devices.refused() > 0 {
+        warnings.push(format!("the limiter refused {} command(s)", sim.devices.refused()));
+    }
+    DryRun { seed: options.sim.seed, run, world, success, warnings }
+}
+
+/// Placement errors at one station over many runs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct StationStats {
+    pub placements: usize,
+    pub within_tolerance: usize,
+    /// Success rate and its 95 % Wilson interval.
+    pub rate: f64,
+    pub interval: (f64, f64),
+    /// Position error, mm: mean, 95th percentile, largest.
+    pub mean_mm: f64,
+    pub p95_mm: f64,
+    pub max_mm: f64,
+    /// Angle error, deg: mean and 95th percentile.
+    pub mean_deg: f64,
+    pub p95_deg: f64,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct MonteCarlo {
+    pub runs: usize,
+    /// Runs that ended with every placement and pick good and no unhandled failure.
+    pub successful_runs: usize,
+    pub run_rate: f64,
+    pub run_interval: (f64, f64),
+    /// Over all placements of all runs.
+    pub placements: usize,
+    pub placement_rate: f64,
+    pub placement_interval: (f64, f64),
+    pub stations: BTreeMap<String, StationStats>,
+    /// Runs stopped by an unhandled failure, by failure kind.
+    pub failures: BTreeMap<String, usize>,
+    /// Failures `recover` blocks handled, by kind.
+    pub recovered: BTreeMap<String, usize>,
+    /// Requested faults that never fired, by fault (as the flag writes it): in how many runs.
+    pub unfired: BTreeMap<String, usize>,
+    /// Predicted duration, s: mean, smallest, largest.
+    pub duration_mean: f64,
+    pub duration_min: f64,
+    pub duration_max: f64,
+}
+
+/// `runs` dry-runs with seeds `first_seed..first_seed + runs`, on `threads` threads.
+/// `progress` is called after each run with the number done so far.
+pub fn monte_carlo(plan: &Plan, options: &DryRunOptions, runs: usize, threads: usize, progress: &(dyn Fn(usize) + Sync)) -> MonteCarlo {
+    let done = AtomicUsize::new(0);
+    let next = AtomicUsize::new(0);
+    let threads = threads.clamp(1, runs.max(1));
+    let first_seed = options.sim.seed;
+    let mut results: Vec<DryRun> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        if i >= runs {
+                            break;
+                        }
+                        let mut run_options = options.clone();
+                        run_options.sim.seed = first_seed.wrapping_add(i as u64);
+                        run_options.exec.timeline = false;
+                        mine.push(dry_run(plan, &run_options));
+                        progress(done.fetch_add(1, Ordering::Relaxed) + 1);
+                    }
+                    mine
+                })
+            })
+            .collect();
+        workers.into_iter().flat_map(|w| w.join().unwrap_or_default()).collect()
+    });
+    results.sort_by_key(|r| r.seed);
+    summarize(&results)
+}
+
+pub fn summarize(results: &[DryRun]) -> MonteCarlo {
+    let runs = results.len();
+    let successful_runs = results.iter().filter(|r| r.success).count();
+    let mut per_station: BTreeMap<String, Vec<(f64, f64, bool)>> = BTreeMap::new();
+    let mut failures: BTreeMap<String, usize> = BTreeMap::new();
+    let mut recovered: BTreeMap<String, usize> = BTreeMap::new();
+    for result in results {
+        for p in &result.world.placements {
+            per_station.entry(p.station.clone()).or_default().push((p.position_error.get(), p.angle_error.get(), p.within_tolerance));
+        }
+        if let Some(f) = &result.run.failure {
+            *failures.entry(f.failure.name().to_string()).or_default() += 1;
+        }
+        for kind in &result.run.recovered_failures {
+            *recovered.entry(kind.name().to_string()).or_default() += 1;
+        }
+    }
+    // Each line of a run's `unfired` starts with the fault in backticks.
+    let mut unfired: BTreeMap<String, usize> = BTreeMap::new();
+    for result in results {
+        for line in &result.world.unfired {
+            if let Some(fault) = line.split('`').nth(1) {
+                *unfired.entry(fault.to_string()).or_default() += 1;
+            }
+        }
+    }
+    let mut stations = BTreeMap::new();
+    let (mut all, mut all_ok) = (0usize, 0usize);
+    for (station, errors) in per_station {
+        let n = errors.len();
+        let ok = errors.iter().filter(|e| e.2).count();
+        all += n;
+        all_ok += ok;
+        let mut mm: Vec<f64> = errors.iter().map(|e| e.0).collect();
+        let mut deg: Vec<f64> = errors.iter().map(|e| e.1).collect();
+        mm.sort_by(f64::total_cmp);
+        deg.sort_by(f64::total_cmp);
+        stations.insert(
+            station,
+            StationStats {
+                placements: n,
+                within_tolerance: ok,
+                rate: ok as f64 / n.max(1) as f64,
+                interval: wilson(ok, n),
+                mean_mm: mean(&mm),
+                p95_mm: percentile(&mm, 0.95),
+                max_mm: mm.last().copied().unwrap_or(0.0),
+                mean_deg: mean(&deg),
+                p95_deg: percentile(&deg, 0.95),
+            },
+        );
+    }
+    let durations: Vec<f64> = results.iter().map(|r| r.run.duration).collect();
+    MonteCarlo {
+        runs,
+        successful_runs,
+        run_rate: successful_runs as f64 / runs.max(1) as f64,
+        run_interval: wilson(successful_runs, runs),
+        placements: all,
+        placement_rate: all_ok as f64 / all.max(1) as f64,
+        placement_interval: wilson(all_ok, all),
+        stations,
+        failures,
+        recovered,
+        unfired,
+        duration_mean: mean(&durations),
+        duration_min: if durations.is_empty() { 0.0 } else { durations.iter().copied().fold(f64::INFINITY, f64::min) },
+        duration_max: durations.iter().copied().fold(0.0, f64::max),
+    }
+}
+
+fn mean(values: &[f64]) -> f64 {
+    if values.is_empty() {
+        0.0
+    } else {
+        values.iter().sum::<f64>() / values.len() as f64
+    }
+}
+
+/// Nearest-rank percentile of sorted values.
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let rank = (p * sorted.len() as f64).ceil() as usize;
+    sorted[rank.clamp(1, sorted.len()) - 1]
+}
+
+/// The Wilson score interval for `successes` out of `n` at 95 % (z = 1.96).
+pub fn wilson(successes: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let z = 1.959_963_984_540_054;
+    let n_f = n as f64;
+    let p = successes as f64 / n_f;
+    let denominator = 1.0 + z * z / n_f;
+    let centre = (p + z * z / (2.0 * n_f)) / denominator;
+    let half = z * ((p * (1.0 - p) / n_f) + z * z / (4.0 * n_f * n_f)).sqrt() / denominator;
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_matches_the_published_formula() {
+        // Hand-computed with z = 1.96: 95 of 100 gives (0.8883, 0.9785).
+        let (lo, hi) = wilson(95, 100);
+        assert!((lo - 0.8883).abs() < 5e-4 && (hi - 0.9785).abs() < 5e-4, "{lo} {hi}");
+        // 0 of 10: the upper bound is z²/(n + z²) = 3.8416/13.8416.
+        let (lo, hi) = wilson(0, 10);
+        assert_eq!(lo, 0.0);
+        assert!((hi - 3.8416 / 13.8416).abs() < 1e-4);
+    }
+
+    #[test]
+    fn percentiles_use_the_nearest_rank() {
+        let values: Vec<f64> = (1..=20).map(f64::from).collect();
+        assert_eq!(percentile(&values, 0.95), 19.0);
+        assert_eq!(percentile(&values, 0.5), 10.0);
+        assert_eq!(percentile(&[], 0.5), 0.0);
+    }
+}

@@ -1,0 +1,436 @@
+//! The executor against the simulated lab: the reference workflows, the localization
+//! strategies, faults and their handlers, concurrency, virtual time.
+
+use labflow_check::loader::{DiskFileSystem, FileSystem};
+use labflow_check::plan::{Plan, Rough};
+use labflow_drivers::sim::{Fault, FaultKind, FaultWhen, SimConfig};
+use labflow_runtime::dryrun::{dry_run, monte_carlo, DryRun, DryRunOptions};
+use std::path::Path;
+
+struct NoFiles;
+
+impl FileSystem for NoFiles {
+    fn read(&self, path: &Path) -> std::io::Result<String> {
+        Err(std::io::Error::new(std::io::ErrorKind::NotFound, path.display().to_string()))
+    }
+}
+
+fn plan_file(path: &str) -> Plan {
+    let checked = labflow_check::check_file(Path::new(path), &DiskFileSystem).expect("readable");
+    checked.plan(None, &[]).expect("plans")
+}
+
+fn plan_source(source: &str) -> Plan {
+    let checked = labflow_check::check("test.lab", source, None, &NoFiles);
+    let errors: Vec<String> = checked.diagnostics.iter().filter(|d| d.is_error()).map(|d| format!("{} {}", d.code, d.message)).collect();
+    assert!(errors.is_empty(), "{errors:#?}");
+    checked.plan(None, &[]).expect("plans")
+}
+
+/// The codes of a check's diagnostics, in order.
+fn codes(checked: &labflow_check::Checked) -> Vec<&'static str> {
+    checked.diagnostics.iter().map(|d| d.code).collect()
+}
+
+/// The one-based line of the first line containing `text`.
+fn line_of(source: &str, text: &str) -> usize {
+    source.lines().position(|l| l.contains(text)).expect("present") + 1
+}
+
+fn run(plan: &Plan, config: SimConfig) -> DryRun {
+    dry_run(plan, &DryRunOptions { sim: config, ..DryRunOptions::default() })
+}
+
+#[test]
+fn the_cmc_protocol_predicts_a_plausible_duration() {
+    let result = run(&plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab")), SimConfig::default());
+    assert!(result.run.failure.is_none(), "{:?}", result.run.failure);
+    // The published stress test ran five cycles in 1 h 15 min; the instruments' declared durations
+    // alone are 5 × (6 min + 45 s + 2 min + 4 × 20 s-ish), so anything between 45 min and
+    // 1 h 45 min is a plausible prediction.
+    let minutes = result.run.duration / 60.0;
+    assert!((45.0..105.0).contains(&minutes), "predicted {minutes:.1} min");
+    // Five cycles of three placements.
+    assert_eq!(result.world.placements.len(), 15);
+    for station in ["pipetting", "sealer", "reader"] {
+        assert_eq!(result.world.placements.iter().filter(|p| p.station == station).count(), 5, "{station}");
+    }
+    // Placements are close: the touch localization is millimetre-accurate.
+    let worst = result.world.placements.iter().map(|p| p.position_error.get()).fold(0.0, f64::max);
+    assert!(worst < 3.0, "worst placement {worst:.2} mm");
+    // The timeline is in order and its durations add up to no more than the run.
+    let mut last = 0.0;
+    for entry in &result.run.timeline {
+        assert!(entry.start >= last - 1e-9);
+        last = entry.start;
+        assert!(entry.start + entry.duration <= result.run.duration + 1e-6);
+    }
+}
+
+#[test]
+fn the_qr_protocol_sorts_every_part_into_its_bin() {
+    let config = SimConfig::default();
+    let parts = config.qr_items;
+    let result = run(&plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/qr_sort.lab")), config);
+    assert!(result.success, "{:?}", result.run.failure);
+    assert_eq!(result.world.sorted.len(), parts);
+    assert!(result.world.sorted.iter().all(|s| s.correct));
+    assert_eq!(result.world.left_on_zones, vec![("table".to_string(), 0)]);
+    // Each part is picked within the vacuum cup's 5 mm.
+    assert!(result.world.picks.iter().all(|p| p.held && p.error.get() < 5.0));
+}
+
+#[test]
+fn a_plate_let_go_away_from_the_instrument_that_waits_for_it_is_a_failed_placement() {
+    // 250 mm above the handover: the plate is dropped, not placed; the run cannot succeed.
+    let source = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab")).expect("readable");
+    let dropped = source.replacen("place plate at s.handover with r2", "place plate at s.handover + offset(z: 250 mm) with r2", 1);
+    assert_ne!(dropped, source);
+    let result = run(&plan_source(&dropped), SimConfig::default());
+    assert_eq!(result.world.placements.len(), 15, "every release at a waiting instrument is judged");
+    assert!(result.world.placements.iter().all(|p| !p.within_tolerance && (p.position_error.get() - 250.0).abs() < 5.0));
+    assert!(!result.success);
+}
+
+#[test]
+fn the_simulated_probe_has_the_noise_its_declaration_gives() {
+    let source = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab")).expect("readable");
+    let noisy = source.replacen("tool: probe { tip: 10 mm, stem: 30 mm }", "tool: probe { tip: 10 mm, stem: 30 mm, noise: 1 mm }", 1);
+    assert_ne!(noisy, source);
+    let mean = |plan: &Plan, touch: Option<f64>| {
+        let mut options = DryRunOptions::default();
+        options.sim.touch_sigma_mm = touch;
+        let mc = monte_carlo(plan, &options, 20, 2, &|_| {});
+        mc.stations.values().map(|s| s.mean_mm * s.placements as f64).sum::<f64>() / mc.placements.max(1) as f64
+    };
+    let (quiet, loud) = (plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab")), plan_source(&noisy));
+    let (default, declared) = (mean(&quiet, None), mean(&loud, None));
+    // Ten times the contact noise: the fit's share of the error grows well past everything else.
+    assert!(declared > 2.0 * default, "declared 1 mm: {declared:.2} mm, default 0.1 mm: {default:.2} mm");
+    // The simulator's own figure, when given, overrides the declaration.
+    let overridden = mean(&loud, Some(0.1));
+    assert!((overridden - default).abs() < 0.2 * default, "{overridden:.2} against {default:.2}");
+}
+
+#[test]
+fn parts_in_the_wrong_bin_fail_the_run() {
+    let source = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/qr_sort.lab")).expect("readable");
+    let wrong = source.replacen("drop[bin_for(item.label)]", "drop[\"A\"]", 1);
+    assert_ne!(wrong, source);
+    let result = run(&plan_source(&wrong), SimConfig::default());
+    assert!(result.run.failure.is_none());
+    assert!(result.world.sorted.iter().any(|s| !s.correct) && result.world.sorted.iter().any(|s| s.correct));
+    assert!(!result.success);
+}
+
+#[test]
+fn the_scanner_protocol_picks_at_the_scanned_targets() {
+    let result = run(&plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/scanner_pick.lab")), SimConfig::default());
+    assert!(result.success, "{:?}", result.run.failure);
+    assert_eq!(result.world.picks.len(), 24);
+    assert!(result.world.picks.iter().all(|p| p.held));
+    // With landmarks placed to ±5 mm and 1.8 mm frame noise averaged over 30 frames, the pick
+    // error is a few millimetres, as the published study found (about 3 mm).
+    let mean = result.world.picks.iter().map(|p| p.error.get()).sum::<f64>() / 24.0;
+    assert!((0.5..8.0).contains(&mean), "mean pick error {mean:.2} mm");
+}
+
+#[test]
+fn the_same_seed_gives_the_same_run() {
+    let plan = plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab"));
+    let config = SimConfig { seed: 7, ..SimConfig::default() };
+    let a = run(&plan, config.clone());
+    let b = run(&plan, config);
+    assert_eq!(a.world, b.world);
+    assert_eq!(a.run.duration, b.run.duration);
+    let c = run(&plan, SimConfig { seed: 8, ..SimConfig::default() });
+    assert_ne!(a.world.placements, c.world.placements);
+}
+
+#[test]
+fn monte_carlo_is_the_same_on_one_thread_or_two() {
+    let plan = plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab"));
+    let options = DryRunOptions::default();
+    let one = monte_carlo(&plan, &options, 12, 1, &|_| {});
+    let two = monte_carlo(&plan, &options, 12, 2, &|_| {});
+    assert_eq!(one, two);
+    assert_eq!(one.runs, 12);
+    assert_eq!(one.placements, 12 * 15);
+}
+
+/// Localization strategies under instrument rotations of ±90°, as in the published comparison:
+/// CV + touch well above CV, CV above VL.
+#[test]
+fn localization_strategies_rank_as_published() {
+    let plan = plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab"));
+    let rate = |rough: Rough, touch: bool| {
+        let mut options = DryRunOptions::default();
+        options.sim.disturbance_deg = 90.0;
+        options.exec.strategy = Some((Some(rough), touch));
+        monte_carlo(&plan, &options, 40, 2, &|_| {})
+    };
+    let vl = rate(Rough::Vl, false);
+    let cv = rate(Rough::Cv, false);
+    let cv_touch = rate(Rough::Cv, true);
+    let mean_error = |mc: &labflow_runtime::dryrun::MonteCarlo| {
+        mc.stations.values().map(|s| s.mean_mm * s.placements as f64).sum::<f64>() / mc.placements.max(1) as f64
+    };
+    eprintln!(
+        "placement success at ±90°: vl {:.1}%, cv {:.1}%, cv + touch {:.1}%; mean error vl {:.1} mm, cv {:.1} mm, cv + touch {:.2} mm",
+        vl.placement_rate * 100.0,
+        cv.placement_rate * 100.0,
+        cv_touch.placement_rate * 100.0,
+        mean_error(&vl),
+        mean_error(&cv),
+        mean_error(&cv_touch)
+    );
+    assert!(cv_touch.placement_rate > 0.8, "cv + touch {:.3}", cv_touch.placement_rate);
+    assert!(cv_touch.placement_rate > cv.placement_rate + 0.5);
+    assert!(cv.placement_rate >= vl.placement_rate);
+    // VL cannot see the rotation at all: its errors are tens of millimetres, CV's a few.
+    assert!(mean_error(&cv) * 5.0 < mean_error(&vl));
+    assert!(mean_error(&cv_touch) * 3.0 < mean_error(&cv));
+}
+
+const TWO_ARMS: &str = r#"
+use std::arms::ur5e
+lab cell {
+  arm a: ur5e { mount: pose() in world, gripper: fingers { open: 80 mm } }
+  arm b: ur5e { mount: pose(x: 1 m) in world, gripper: fingers { open: 80 mm } }
+  storage rack { at: pose(x: 300 mm, z: 100 mm) in world }
+  storage shelf { at: pose(x: 700 mm, z: 100 mm) in world }
+}
+"#;
+
+#[test]
+fn steps_on_different_arms_run_at_once_and_a_wait_waits_for_both() {
+    let plan = plan_source(&format!(
+        "{TWO_ARMS}\nprotocol p() {{\n  move a to pose(x: 400 mm, z: 300 mm) in world\n  move b to pose(x: 600 mm, z: 300 mm) in world\n  wait 1 s\n  move a to pose(x: 300 mm, z: 300 mm) in world\n}}"
+    ));
+    let result = run(&plan, SimConfig::default());
+    let timeline = &result.run.timeline;
+    assert_eq!(timeline.len(), 4, "{timeline:#?}");
+    let (first, second, wait, last) = (&timeline[0], &timeline[1], &timeline[2], &timeline[3]);
+    // The two moves overlap.
+    assert!(second.start < first.start + first.duration - 1e-6, "{first:?} {second:?}");
+    // The wait starts once both are done, and the next move after the wait.
+    assert!(wait.start >= first.start + first.duration - 1e-9 && wait.start >= second.start + second.duration - 1e-9);
+    assert!((last.start - (wait.start + 1.0)).abs() < 1e-6);
+}
+
+#[test]
+fn waits_cost_virtual_time_only() {
+    let plan = plan_source("protocol p() {\n  wait 1 h\n  wait 30 min + 30 s\n}");
+    let result = run(&plan, SimConfig::default());
+    assert!((result.run.duration - 5430.0).abs() < 1e-6, "{}", result.run.duration);
+}
+
+const GRIP: &str = r#"
+protocol p() {
+  pick plate from rack with a
+  place plate at shelf with a
+}
+"#;
+
+#[test]
+fn an_unhandled_failure_stops_the_run_and_says_where() {
+    let plan = plan_source(&format!("{TWO_ARMS}{GRIP}"));
+    let config = SimConfig { faults: vec![Fault { kind: FaultKind::GraspLost, when: FaultWhen::Occurrence(1) }], ..SimConfig::default() };
+    let result = run(&plan, config);
+    let failure = result.run.failure.expect("the run stops");
+    assert_eq!(failure.kind, "pick");
+    assert_eq!(failure.failure.name(), "grasp-lost");
+    assert_eq!(failure.location.line, line_of(&format!("{TWO_ARMS}{GRIP}"), "pick plate"));
+    assert!(!result.success);
+}
+
+#[test]
+fn retries_and_recover_blocks_handle_failures() {
+    let retried = plan_source(&format!("{TWO_ARMS}{}", GRIP.replace("with a\n  place", "with a on failure retry 2\n  place")));
+    let config = SimConfig { faults: vec![Fault { kind: FaultKind::GraspLost, when: FaultWhen::Occurrence(1) }], ..SimConfig::default() };
+    let result = run(&retried, config.clone());
+    assert!(result.run.failure.is_none(), "{:?}", result.run.failure);
+    assert_eq!(result.run.retries, 1);
+    let recovered = plan_source(&format!(
+        "{TWO_ARMS}\nprotocol p() {{\n  repeat 1 {{\n    pick plate from rack with a\n    place plate at shelf with a\n  }} recover {{\n    log \"gave up\"\n  }}\n}}"
+    ));
+    let result = run(&recovered, config);
+    assert!(result.run.failure.is_none());
+    assert_eq!(result.run.recovered, 1);
+    assert_eq!(result.run.recovered_failures.iter().map(|k| k.name()).collect::<Vec<_>>(), vec!["grasp-lost"]);
+    assert!(result.run.logs.iter().any(|l| l.text == "gave up"));
+    assert!(!result.success, "a recovered run did not do what it set out to");
+}
+
+#[test]
+fn every_fault_kind_can_be_injected() {
+    let cmc = plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab"));
+    let qr = plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/qr_sort.lab"));
+    for (kind, plan, expected) in [
+        (FaultKind::MarkerNotSeen, &cmc, "marker-not-seen"),
+        (FaultKind::NoContact, &cmc, "no-contact"),
+        (FaultKind::InstrumentError, &cmc, "instrument-error"),
+        (FaultKind::Disconnect, &cmc, "disconnect"),
+        (FaultKind::GraspLost, &cmc, "grasp-lost"),
+        (FaultKind::QrUnreadable, &qr, "qr-unreadable"),
+    ] {
+        // Every occurrence fails, so the retries run out and the protocol's recover block runs.
+        let config = SimConfig { faults: vec![Fault { kind, when: FaultWhen::Probability(1.0) }], ..SimConfig::default() };
+        let result = run(plan, config);
+        assert!(!result.world.faults.is_empty(), "{kind:?} was not injected");
+        assert!(result.world.faults.iter().all(|(k, _)| k == expected));
+        assert_eq!(result.run.recovered_failures.iter().map(|k| k.name()).collect::<Vec<_>>(), vec![expected], "{kind:?}");
+        assert!(!result.success);
+    }
+}
+
+#[test]
+fn a_fault_at_a_step_fires_once_that_step_has_started() {
+    let plan = plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab"));
+    // Step 5 is the first `place` at a station in the plan (ids follow the source).
+    let place = plan.walk().into_iter().find(|s| s.kind.name() == "place").expect("a place").id;
+    let config = SimConfig { faults: vec![Fault { kind: FaultKind::Disconnect, when: FaultWhen::Step(place) }], ..SimConfig::default() };
+    let result = run(&plan, config);
+    assert_eq!(result.world.faults.len(), 1);
+    assert!(result.world.faults[0].1 >= place);
+}
+
+#[test]
+fn a_run_time_mistake_names_its_line() {
+    // A bin label that only exists at run time: the plan cannot know it.
+    let source = r#"
+use std::arms::mg400
+lab cell {
+  arm mg: mg400 { mount: pose() in world, gripper: vacuum { output: 1 }, camera: eye }
+  camera eye { mount: pose(roll: 180 deg) in mg.tool }
+  zone table { camera: eye, observe: pose(x: 250 mm, z: 200 mm) in mg.base, pick_z: 22 mm }
+  bins drop { "A": pose(x: 60 mm, y: 280 mm, z: 60 mm) in mg.base }
+}
+protocol p() {
+  repeat 1 {
+    let items = scan qr on table with eye
+    for item in items {
+      pick item from item.pose with mg
+      place item at drop[item.label + "-missing"] with mg
+    }
+  } recover { log "a mistake is not a device failure: recover does not catch it" }
+}
+"#;
+    let result = run(&plan_source(source), SimConfig::default());
+    let failure = result.run.failure.expect("stops");
+    assert_eq!(failure.kind, "place");
+    assert_eq!(failure.failure.name(), "error");
+    assert!(failure.reason.contains("-missing"), "{}", failure.reason);
+    assert_eq!(failure.location.line, line_of(source, "place item"));
+    assert_eq!(result.run.recovered, 0);
+}
+
+#[test]
+fn a_loop_that_never_ends_is_stopped() {
+    let plan = plan_source("protocol p() {\n  repeat until false {\n    wait 1 s\n  }\n}");
+    let options =
+        DryRunOptions { exec: labflow_runtime::exec::ExecOptions { max_iterations: 50, ..Default::default() }, ..DryRunOptions::default() };
+    let result = dry_run(&plan, &options);
+    let failure = result.run.failure.expect("stopped");
+    assert!(failure.reason.contains("50 iterations"), "{}", failure.reason);
+    assert!((result.run.duration - 50.0).abs() < 1e-6);
+}
+
+#[test]
+fn an_enormous_repeat_or_endless_retries_run_into_the_step_budget() {
+    // A constant count beyond the run's step budget is the checker's to refuse (E0205), before
+    // anything runs.
+    let checked = labflow_check::check("t.lab", "protocol p() {\n  repeat 18446744073709551615 {\n    wait 1 s\n  }\n}", None, &NoFiles);
+    assert_eq!(codes(&checked), ["E0205"]);
+    // A count only known during the run (a script's, drawn at random so the checker cannot run
+    // it) runs into the budget instead: the largest count there is, without a budget this would
+    // run for ever.
+    let options =
+        DryRunOptions { exec: labflow_runtime::exec::ExecOptions { max_steps: 1000, ..Default::default() }, ..DryRunOptions::default() };
+    let source = "script fn many() -> count { if random() < 2.0 { 9223372036854775807 } else { 0 } }\nprotocol p() {\n  repeat many() {\n    wait 1 s\n  }\n}";
+    let result = dry_run(&plan_source(source), &options);
+    let failure = result.run.failure.expect("stopped");
+    assert!(failure.reason.contains("went past 1000 steps"), "{}", failure.reason);
+    assert_eq!(failure.location.line, 4);
+    // The default budget is far above the reference workflows' few hundred steps.
+    let default_budget = labflow_runtime::exec::ExecOptions::default().max_steps;
+    assert!(default_budget >= 10_000_000, "{default_budget}");
+}
+
+#[test]
+fn absurd_waits_and_frame_counts_are_errors_not_panics_or_hangs() {
+    // Constants beyond the run's bounds are check errors (E0205), never a stop mid-run.
+    let checked = labflow_check::check("t.lab", "protocol p() {\n  wait 99999999999999999999999 h\n}", None, &NoFiles);
+    assert_eq!(codes(&checked), ["E0205"]);
+    assert!(checked.diagnostics[0].message.contains("at most a year"), "{}", checked.diagnostics[0].message);
+    // A duration only known during the run is refused at its line.
+    let source = "script fn long() -> duration { if random() < 2.0 { quantity(99999999999.0, \"h\") } else { quantity(1.0, \"s\") } }\nprotocol p() {\n  wait long()\n}";
+    let failure = dry_run(&plan_source(source), &DryRunOptions::default()).run.failure.expect("refused");
+    assert!(failure.reason.contains("at most a year"), "{}", failure.reason);
+    assert_eq!(failure.location.line, 3);
+    // A year is fine, and costs no wall time.
+    let plan = plan_source("protocol p() {\n  wait 8760 h\n}");
+    let result = dry_run(&plan, &DryRunOptions::default());
+    assert!(result.run.failure.is_none(), "{:?}", result.run.failure);
+    assert!((result.run.duration - 8760.0 * 3600.0).abs() < 1e-3);
+    let source = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/scanner_pick.lab")).expect("readable");
+    let many = source.replacen("over 30 frames", "over 99999999999 frames", 1);
+    assert_ne!(many, source);
+    let checked = labflow_check::check("t.lab", &many, None, &NoFiles);
+    assert_eq!(codes(&checked), ["E0205"]);
+    assert!(checked.diagnostics[0].message.contains("at most 100,000 frames"), "{}", checked.diagnostics[0].message);
+}
+
+#[test]
+fn a_cancelled_run_stops_every_device() {
+    let plan = plan_source(&plan_text());
+    let cancel = std::sync::Arc::new(tokio::sync::Notify::new());
+    let mut options = DryRunOptions::default();
+    options.exec.cancel = Some(cancel.clone());
+    // Cancel before the run starts: the notification is kept until the run waits on it.
+    cancel.notify_one();
+    let result = dry_run(&plan, &options);
+    let failure = result.run.failure.expect("cancelled");
+    assert_eq!(failure.failure.name(), "cancelled");
+    assert!(result.run.duration < 1.0, "the hour's wait was not waited: {}", result.run.duration);
+    assert!(result.run.timeline.iter().all(|e| e.kind != "move"));
+    // It says where it stopped, and both arms were told to stop.
+    assert_eq!((failure.kind, failure.location.line), ("wait", line_of(&plan_text(), "wait 1 h")));
+    let mut stopped = result.world.stopped.clone();
+    stopped.sort();
+    assert_eq!(stopped, ["a", "b"]);
+}
+
+fn plan_text() -> String {
+    format!("{TWO_ARMS}\nprotocol p() {{\n  wait 1 h\n  move a to pose(x: 400 mm, z: 300 mm) in world\n}}")
+}
+
+#[test]
+fn a_base_move_waits_for_the_arms_it_carries() {
+    let source = r#"
+use std::arms::ur5e
+use std::bases::mir250
+lab cell {
+  base b: mir250 { arms: [a] }
+  arm a: ur5e { mount: pose() in world }
+  arm free: ur5e { mount: pose(y: 2 m) in world }
+  station s { dock: "s", at: pose(x: 500 mm) in world }
+}
+protocol p() {
+  move a to pose(x: 400 mm, z: 300 mm) in world
+  move free to pose(x: 700 mm, y: 2 m, z: 300 mm) in world
+  goto s recover { log "x" }
+}
+"#;
+    let result = run(&plan_source(source), SimConfig::default());
+    let timeline = &result.run.timeline;
+    let (arm_move, free_move, drive) = (&timeline[0], &timeline[1], &timeline[2]);
+    assert_eq!(drive.kind, "goto");
+    // The free arm moves at once with the first; the base leaves only after its own arm is done.
+    assert!(free_move.start < arm_move.start + arm_move.duration);
+    assert!(drive.start >= arm_move.start + arm_move.duration - 1e-9);
+    // The free arm's longer move is still running when the base leaves: the base does not wait
+    // for arms it does not carry.
+    assert!(free_move.duration > arm_move.duration);
+    assert!(drive.start < free_move.start + free_move.duration);
+}
