@@ -109,10 +109,11 @@ pub fn hover(server: &Server, params: HoverParams) -> Option<Hover> {
     let mut parts: Vec<String> = Vec::new();
     let mut range_span: Option<Span> = None;
     // The smallest expression under the cursor: its type, dimension and frame.
-    if let Some((span, ty)) = checked.types.iter().filter(|(s, _)| at(s)).min_by_key(|(s, _)| s.len()) {
-        let text = checked.sources.text(*span);
-        parts.push(format!("```lab\n{}: {}\n```", shorten(text), describe(ty)));
-        range_span = Some(*span);
+    if let Some((span, types)) = checked.type_at(FileId(0), offset) {
+        let text = checked.sources.text(span);
+        let described: Vec<String> = types.iter().map(|t| describe(t)).collect();
+        parts.push(format!("```lab\n{}: {}\n```", shorten(text), described.join(" | ")));
+        range_span = Some(span);
     }
     // A name: what it refers to and its documentation.
     let target = checked.references.iter().find(|r| at(&r.use_span)).map(|r| r.def_span).or_else(|| declaration_at(checked, offset));
@@ -403,10 +404,13 @@ fn members(checked: &Checked, name: &str, offset: usize) -> Vec<CompletionItem> 
     let ty = match checked.symbols.entity(name) {
         Some(e) => Some(Ty::Entity(e.kind)),
         None => checked
-            .types
+            .typed
             .iter()
-            .rfind(|(s, _)| s.file == FileId(0) && (s.end as usize) <= offset && checked.sources.text(*s) == name)
-            .map(|(_, t)| t.clone()),
+            .flat_map(|p| p.exprs())
+            .filter(|e| e.span.file == FileId(0) && (e.span.end as usize) <= offset)
+            .filter(|e| matches!(&e.kind, labflow_check::typed::ExprKind::Name(n) if n == name))
+            .max_by_key(|e| e.span.end)
+            .map(|e| e.ty.clone()),
     };
     let Some(ty) = ty else { return Vec::new() };
     let mut out: Vec<CompletionItem> = members_of(&ty).iter().map(|m| member(m, &ty.to_string())).collect();

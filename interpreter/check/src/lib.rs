@@ -16,6 +16,7 @@ pub mod frames;
 pub mod generate;
 pub mod lab;
 pub mod loader;
+pub mod lower;
 pub mod motion;
 pub mod plan;
 pub mod schema;
@@ -23,6 +24,7 @@ pub mod script;
 pub mod source;
 pub mod stdlib;
 pub mod symbols;
+pub mod typed;
 pub mod types;
 pub mod units;
 pub mod value;
@@ -49,7 +51,10 @@ pub struct Checked {
     pub diagnostics: Vec<Diagnostic>,
     /// Uses of names and their declarations, for editors.
     pub references: Vec<Reference>,
-    /// The type of every expression, by span, for editors' hover.
+    /// Every protocol as the checker found it (`symbols.protocols`' order): the typed tree the
+    /// plan is lowered from and editors read.
+    pub typed: Vec<typed::Protocol>,
+    /// The type of every expression of the lab's and models' declarations, by span, for hover.
     pub types: Vec<(labflow_grammar::Span, types::Ty)>,
 }
 
@@ -60,6 +65,16 @@ impl Checked {
 
     pub fn warnings(&self) -> usize {
         self.diagnostics.iter().filter(|d| d.severity == Severity::Warning).count()
+    }
+
+    /// The innermost expression under a byte offset of a file, with every type it had: a
+    /// protocol's from the typed tree, else a declaration's.
+    pub fn type_at(&self, file: FileId, offset: usize) -> Option<(labflow_grammar::Span, Vec<&types::Ty>)> {
+        if let Some(expr) = self.typed.iter().find_map(|p| p.node_at(file, offset)) {
+            let each: Vec<&types::Ty> = if expr.each.is_empty() { vec![&expr.ty] } else { expr.each.iter().collect() };
+            return Some((expr.span, each));
+        }
+        self.types.iter().filter(|(s, _)| s.file == file && s.contains(offset)).min_by_key(|(s, _)| s.len()).map(|(s, ty)| (*s, vec![ty]))
     }
 
     /// The protocols of the root file.
@@ -150,8 +165,10 @@ impl Checked {
         if !rejected.is_empty() {
             return Err(PlanError::Rejected(rejected));
         }
-        let mut lowering = plan::Lowering::new(&self.lab, &self.symbols, &self.sources, 0).with_params(&plan_params);
-        let steps = lowering.protocol(chosen);
+        let index = self.symbols.protocols.iter().position(|p| std::ptr::eq(&p.protocol, *chosen));
+        let typed = index.and_then(|i| self.typed.get(i)).ok_or(PlanError::NoProtocol)?;
+        let mut lowering = lower::Lowering::new(&self.lab, &self.symbols, &self.sources, 0).with_params(&plan_params);
+        let steps = lowering.protocol(typed);
         let source = self.sources.get(FileId(0)).map(|f| f.name.clone()).unwrap_or_default();
         Ok(Plan {
             format: plan::FORMAT.to_string(),
@@ -235,13 +252,14 @@ pub fn check_loaded(loaded: Loaded) -> Checked {
     let scripts = script::compile::compile(&loaded, &symbols, &lab, &mut diagnostics);
     symbols.compiled_scripts = Some(std::sync::Arc::new(scripts));
     let mut fuel = check::FUEL;
+    let mut typed = Vec::new();
     for item in &symbols.protocols {
         let mut checker = check::Checker::new(&lab, &symbols, item.module, fuel);
         checker.protocol(&item.protocol);
         fuel = checker.fuel_left();
+        typed.push(typed::build(&item.protocol, item.module, !checker.gave_up(), &checker.nodes));
         diagnostics.append(&mut checker.diagnostics);
         references.append(&mut checker.references);
-        types.append(&mut checker.types);
         diagnostics.extend(check_defaults(&lab, &symbols, item));
     }
     diagnostics.sort_by(|a, b| {
@@ -257,5 +275,5 @@ pub fn check_loaded(loaded: Loaded) -> Checked {
     references.dedup();
     types.sort_by_key(|(span, _)| (span.file, span.start, std::cmp::Reverse(span.end)));
     types.dedup_by(|a, b| a.0 == b.0);
-    Checked { sources: loaded.sources.clone(), loaded, symbols, lab, diagnostics, references, types }
+    Checked { sources: loaded.sources.clone(), loaded, symbols, lab, diagnostics, references, typed, types }
 }

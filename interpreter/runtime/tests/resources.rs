@@ -1140,10 +1140,12 @@ fn a_step_claims_what_its_targets_resolve_through() {
 script fn lift(p: pose in r1.tool) -> pose in r1.tool {{ p.offset(mm(0), mm(0), mm(10)) }}
 /// A point on the instrument `a`.
 script fn on_a(x: length) -> pose in a.inst {{ pose(x, mm(0), mm(50)) }}
-protocol p() {{
+protocol p(z: length = -60 mm) {{
   move r1 to pose(x: 450 mm, y: 0 mm, z: 300 mm, roll: 180 deg) in world
   let p = pose(z: -60 mm) in r1.tool
   move r2 to p
+  let q = pose(z: z) in r1.tool
+  move r2 to q
   move r2 to lift(p)
   localize a using cv + touch with r1
   localize b using cv with r1
@@ -1160,11 +1162,16 @@ protocol p() {{
     );
     let plan = plan(&source);
     // The pose `p` holds is in r1's tool frame, which resolves through r1's last pose; with no
-    // mobile base, r1's and r2's base frames are fixed.
-    assert_eq!(claims_of(step_of(&plan, &source, "move r2 to p")), (set([arm("r2")]), set([arm("r1"), var("p")])));
-    // A script's pose is in the frame it declares (or, undeclared, that of a pose it was given).
-    assert_eq!(claims_of(step_of(&plan, &source, "move r2 to lift(p)")), (set([arm("r2")]), set([arm("r1"), var("p")])));
-    assert_eq!(claims_of(step_of(&plan, &source, "move r2 to on_a(d)")), (set([arm("r2")]), set([frames("a"), var("d")])));
+    // mobile base, r1's and r2's base frames are fixed. The checker knows `p` (the same pose on
+    // every run), so the plan carries the pose itself and the step reads no variable.
+    assert_eq!(claims_of(step_of(&plan, &source, "move r2 to p")), (set([arm("r2")]), set([arm("r1")])));
+    // A script's pose is in the frame it declares (or, undeclared, that of a pose it was given);
+    // `lift(p)` ran at check time, so its pose is a constant of the plan too.
+    assert_eq!(claims_of(step_of(&plan, &source, "move r2 to lift(p)")), (set([arm("r2")]), set([arm("r1")])));
+    // A parameter's value is only known for the run: `q` stays a variable, and the step reads it.
+    assert_eq!(claims_of(step_of(&plan, &source, "move r2 to q")), (set([arm("r2")]), set([arm("r1"), var("q")])));
+    // `on_a(d)` with the `d` the checker knows ran at check time: a pose on `a`.
+    assert_eq!(claims_of(step_of(&plan, &source, "move r2 to on_a(d)")), (set([arm("r2")]), set([frames("a")])));
     // A localization writes the station's frames and uses the station, the arm and its camera.
     let camera = Resource::Camera("wrist".to_string());
     assert_eq!(claims_of(step_of(&plan, &source, "localize a")), (set([arm("r1"), camera.clone(), frames("a"), station("a")]), set([])));

@@ -385,11 +385,16 @@ fn a_wait_of_a_length_stops_the_run_as_a_type_failure() {
     let failure = result.run.failure.expect("it stops");
     assert_eq!(failure.failure, FailureKind::Type);
     assert_eq!(failure.kind, "wait");
-    // A length plus a duration (E0203) is refused too, where the executor used to add them.
+    // A length plus a duration (E0203) is refused too, where the executor used to add them. The
+    // checker folds `d + 1 s` to 2 s, so the sum is written into the plan by hand.
     let mut plan = plan_of(&cell(FIXED_CELL, "  let d = 1 s\n  wait d + 1 s"));
     for step in &mut plan.steps {
-        if let StepKind::Let { value, .. } = &mut step.kind {
-            *value = Expr::Const { value: PlanValue::Quantity { value: 1.0, unit: "mm".to_string() } };
+        if let StepKind::Wait { duration } = &mut step.kind {
+            *duration = Expr::Binary {
+                op: "+".to_string(),
+                lhs: Box::new(Expr::Const { value: PlanValue::Quantity { value: 1.0, unit: "mm".to_string() } }),
+                rhs: Box::new(Expr::Const { value: PlanValue::Quantity { value: 1.0, unit: "s".to_string() } }),
+            };
         }
     }
     let failure = exact(&plan).run.failure.expect("it stops");

@@ -12,6 +12,7 @@ use crate::eval::{Eval, Names};
 use crate::frames::{self, FrameGraph};
 use crate::model::{ActionRole, Frame, Gripper, Lab, Tool};
 use crate::symbols::{Reference, Symbols};
+use crate::typed::Nodes;
 use crate::types::{Kind, ModelKind, Ty, Typed, Value};
 use crate::units::Dim;
 use labflow_cell::units::MillimetresPerSecond;
@@ -89,6 +90,8 @@ struct ProtocolNames<'a> {
     symbols: &'a Symbols,
     module: usize,
     references: &'a mut Vec<Reference>,
+    /// Where the protocol's expressions are recorded, for the typed tree.
+    nodes: Option<&'a mut Nodes>,
 }
 
 impl Names for ProtocolNames<'_> {
@@ -116,6 +119,18 @@ impl Names for ProtocolNames<'_> {
 
     fn reference(&mut self, use_span: Span, def_span: Span) {
         self.references.push(Reference { use_span, def_span });
+    }
+
+    fn record(&mut self, expr: &Expr, typed: &Typed) {
+        if let Some(nodes) = self.nodes.as_deref_mut() {
+            nodes.expr(expr, typed);
+        }
+    }
+
+    fn record_frame(&mut self, path: &ast::Path, frame: Option<&Frame>) {
+        if let Some(nodes) = self.nodes.as_deref_mut() {
+            nodes.frame(path, frame);
+        }
     }
 
     fn candidates(&self) -> Vec<String> {
@@ -150,8 +165,8 @@ pub struct Checker<'a> {
     pub module: usize,
     pub diagnostics: Vec<Diagnostic>,
     pub references: Vec<Reference>,
-    /// The type of every expression checked, by span (for hover).
-    pub types: Vec<(Span, Ty)>,
+    /// What every expression evaluated gave, merged over evaluations: the typed tree's source.
+    pub nodes: Nodes,
     frames: FrameGraph,
     scopes: Vec<HashMap<String, Binding>>,
     fuel: u64,
@@ -182,7 +197,7 @@ impl<'a> Checker<'a> {
             module,
             diagnostics: Vec::new(),
             references: Vec::new(),
-            types: Vec::new(),
+            nodes: Nodes::default(),
             frames: FrameGraph::new(lab),
             scopes: Vec::new(),
             fuel,
@@ -266,14 +281,14 @@ impl<'a> Checker<'a> {
     }
 
     fn eval(&mut self, expr: &Expr) -> Typed {
-        let Checker { lab, symbols, module, diagnostics, references, scopes, types, .. } = self;
-        let mut names = ProtocolNames { scopes, symbols, module: *module, references };
-        Eval { lab, names: &mut names, diagnostics, types: Some(types) }.expr(expr)
+        let Checker { lab, symbols, module, diagnostics, references, scopes, nodes, .. } = self;
+        let mut names = ProtocolNames { scopes, symbols, module: *module, references, nodes: Some(nodes) };
+        Eval { lab, names: &mut names, diagnostics, types: None }.expr(expr)
     }
 
     fn require_quantity(&mut self, typed: &Typed, dim: Dim, span: Span, what: &str) -> Option<Option<f64>> {
         let Checker { lab, symbols, module, diagnostics, references, scopes, .. } = self;
-        let mut names = ProtocolNames { scopes, symbols, module: *module, references };
+        let mut names = ProtocolNames { scopes, symbols, module: *module, references, nodes: None };
         Eval { lab, names: &mut names, diagnostics, types: None }.require_quantity(typed, dim, span, what)
     }
 
@@ -303,6 +318,11 @@ impl<'a> Checker<'a> {
     }
 
     fn out_of_fuel(&self) -> bool {
+        self.out_of_fuel.is_some()
+    }
+
+    /// Whether the checker gave up (E0003) before following every run.
+    pub fn gave_up(&self) -> bool {
         self.out_of_fuel.is_some()
     }
 
@@ -406,7 +426,7 @@ impl<'a> Checker<'a> {
                 return None;
             }
             let Checker { lab, symbols, module, diagnostics, references, scopes, .. } = self;
-            let mut names = ProtocolNames { scopes, symbols, module: *module, references };
+            let mut names = ProtocolNames { scopes, symbols, module: *module, references, nodes: None };
             let frame = Eval { lab, names: &mut names, diagnostics, types: None }.frame(frame)?;
             return Some(Ty::Pose(Some(frame)));
         }

@@ -5,6 +5,12 @@ use super::*;
 impl Eval<'_> {
     /// Resolves `world`, `r1.base`, `pipetting.inst`, `wrist`, or inside a station `inst`.
     pub fn frame(&mut self, path: &Path) -> Option<Frame> {
+        let frame = self.frame_untracked(path);
+        self.names.record_frame(path, frame.as_ref());
+        frame
+    }
+
+    fn frame_untracked(&mut self, path: &Path) -> Option<Frame> {
         let first = path.segments.first()?;
         let rest = &path.segments[1..];
         if first.name == "world" && rest.is_empty() {

@@ -34,6 +34,10 @@ pub trait Names {
     }
     /// Records a use of a declaration that is not a name lookup (a call of a script function).
     fn reference(&mut self, _use_span: Span, _def_span: Span) {}
+    /// Called with every expression evaluated and what it gave, for the typed tree.
+    fn record(&mut self, _expr: &Expr, _typed: &Typed) {}
+    /// Called with every frame path resolved (`None`: not known before the run).
+    fn record_frame(&mut self, _path: &Path, _frame: Option<&Frame>) {}
 }
 
 /// Member names of each kind, for "did you mean" and completion.
@@ -71,6 +75,7 @@ impl Eval<'_> {
 
     pub fn expr(&mut self, expr: &Expr) -> Typed {
         let typed = self.expr_untracked(expr);
+        self.names.record(expr, &typed);
         if let Some(types) = self.types.as_deref_mut() {
             types.push((expr.span, typed.ty.clone()));
         }
