@@ -1,0 +1,112 @@
+//! Localization: a rough pose from docking (`vl`) or the station's marker seen by the arm's camera
+//! (`cv`), then, with `touch`, the probe's touches on the instrument and the least-squares fit of
+//! the fine pose.
+
+use super::{touch_layout, trace};
+use super::{ExecError, Executor, Localized};
+use labflow_check::claims::Access;
+use labflow_check::model::{Frame, Tool};
+use labflow_check::plan::{Resource, Rough};
+use labflow_drivers::error::DriverError;
+use labflow_drivers::geometry::{self, TouchLayout, Touches};
+use labflow_drivers::traits::{Arm, TouchProbe};
+use labflow_drivers::units::Millimetres;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+impl Executor<'_> {
+    // --- localization ---------------------------------------------------------------------
+
+    pub(super) async fn localize(&self, station: &str, rough: Option<Rough>, touch: bool, arm: Option<&str>) -> Result<(), ExecError> {
+        let lab = self.lab();
+        let model = lab.station(station).ok_or_else(|| ExecError::Type(format!("no station `{station}`")))?.clone();
+        let layout = touch_layout(&model);
+        let inst_from_marker = layout.as_ref().map(|l| l.marker_from_inst().inverse()).unwrap_or_else(Isometry3::identity);
+        let nominal = model.at.as_ref().map(|a| a.isometry());
+        let world_from_marker = match rough {
+            Some(Rough::Vl) => {
+                let base = lab.bases.first().ok_or_else(|| ExecError::Type("`vl` localization needs a mobile base".to_string()))?;
+                let marker = model.vl_marker.ok_or_else(|| ExecError::Type(format!("station `{station}` has no VL marker")))?;
+                self.devices.base(&base.name)?.dock(marker).await?;
+                // Docking moves the base: what was localized from where it stood no longer holds.
+                for l in self.state().localized.values_mut() {
+                    l.fresh = false;
+                }
+                let at = nominal.ok_or_else(|| ExecError::Type(format!("station `{station}` has no nominal pose")))?;
+                at * inst_from_marker
+            }
+            Some(Rough::Cv) => {
+                let arm = arm.ok_or_else(|| ExecError::Type("`cv` localization needs an arm with a camera".to_string()))?;
+                self.see_marker(station, &model, arm, nominal.map(|n| n * inst_from_marker)).await?
+            }
+            None => return Err(ExecError::Type("touching needs a rough pose first".to_string())),
+        };
+        let (world_from_inst, world_from_marker) = if touch {
+            let arm = arm.ok_or_else(|| ExecError::Type("`touch` localization needs an arm with a probe".to_string()))?;
+            let layout = layout.ok_or_else(|| ExecError::Type(format!("station `{station}` has no touch points")))?;
+            let fine = self.touch(&layout, arm, &world_from_marker).await?;
+            (fine.world_from_inst, fine.world_from_marker)
+        } else {
+            (world_from_marker * inst_from_marker.inverse(), world_from_marker)
+        };
+        trace::touch(Access::Write, || Resource::Frames(station.to_string()));
+        self.state().localized.insert(station.to_string(), Localized { world_from_inst, world_from_marker, fresh: true });
+        Ok(())
+    }
+
+    /// Looks at the station's marker from above with the arm's camera.
+    async fn see_marker(
+        &self,
+        station: &str,
+        model: &labflow_check::model::Station,
+        arm: &str,
+        nominal_marker: Option<Isometry3<f64>>,
+    ) -> Result<Isometry3<f64>, ExecError> {
+        let lab = self.lab();
+        let marker = model.marker.as_ref().ok_or_else(|| ExecError::Type(format!("station `{station}` has no marker")))?;
+        let camera = lab
+            .cameras
+            .iter()
+            .find(|c| c.on == Some(Frame::ArmTool(arm.to_string())))
+            .ok_or_else(|| ExecError::Type(format!("arm `{arm}` carries no camera")))?
+            .clone();
+        if let Some(nominal) = nominal_marker {
+            // Camera straight above the marker, looking down.
+            let mount = camera.mount.as_ref().map(|m| m.isometry()).unwrap_or_else(Isometry3::identity);
+            let above = Translation3::from(nominal.translation.vector + Vector3::new(0.0, 0.0, self.options.view_distance.get()));
+            let world_from_camera = Isometry3::from_parts(above, UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0));
+            self.move_arm(arm, &(world_from_camera * mount.inverse()), self.arm_speed(arm)).await?;
+        }
+        let detections = self.devices.vision_for(&camera.name)?.detect_markers(&marker.dict, marker.size).await?;
+        let seen = detections.iter().find(|d| d.id == marker.id).ok_or(DriverError::MarkerNotSeen { id: marker.id })?;
+        Ok(self.world_from(&Frame::Camera(camera.name.clone()))? * seen.camera_from_marker)
+    }
+
+    /// Touches the instrument at its layout's points from a rough marker pose and fits the fine pose.
+    async fn touch(&self, layout: &TouchLayout, arm: &str, world_from_marker: &Isometry3<f64>) -> Result<geometry::FinePose, ExecError> {
+        let tip_radius = match self.lab().arm(arm).and_then(|a| a.tool.clone()) {
+            Some(Tool::Probe { tip, .. }) => tip.get() / 2.0,
+            _ => return Err(ExecError::Type(format!("arm `{arm}` has no touch probe"))),
+        };
+        let probe = self.devices.probe(arm)?;
+        let base_from_world = self.world_from(&Frame::ArmBase(arm.to_string()))?.inverse();
+        let approach = self.options.probe_approach.get();
+        let mut touches = Touches { faces: [Vec::new(), Vec::new(), Vec::new()] };
+        for target in layout.probe_targets(world_from_marker, tip_radius, approach) {
+            let start = base_from_world * target.start;
+            let direction = nalgebra::Unit::new_normalize(base_from_world.rotation * target.direction.into_inner());
+            let contact = probe
+                .guarded_move(&start, &direction, Millimetres::new(3.0 * approach), self.options.probe_speed, self.options.probe_force)
+                .await?;
+            if let Some(face) = touches.faces.get_mut(target.face) {
+                face.push(base_from_world.inverse() * contact);
+            }
+        }
+        // The probing moved the arm: its tool is where the device says now, so a pose in its
+        // tool frame resolves against where it really is.
+        if let Ok(now) = self.devices.arm(arm)?.current_pose().await {
+            self.state().tool.insert(arm.to_string(), now);
+        }
+        geometry::fine_pose_least_squares(layout, &touches, tip_radius, world_from_marker)
+            .map_err(|e| ExecError::Mistake(format!("the touch points do not fit: {e}")))
+    }
+}

@@ -1,0 +1,289 @@
+//! The executor: runs a [`Plan`] against any set of [`Devices`].
+//!
+//! The same code serves dry-runs and real runs; only the devices and the clock differ (a dry-run
+//! runs under tokio's paused clock). Within a block, a step starts as soon as no step still
+//! running conflicts with it (one changes a resource the other reads or changes, see
+//! [`labflow_check::claims`]), so two arms move at once when the protocol lets them; a barrier (a wait, a
+//! step without resources) waits for everything before it. `on failure retry N` and
+//! `recover { }` are honoured; an unhandled failure stops every device and reports the step, the
+//! reason and the source line.
+
+//!
+//! This module holds the options, the report and the [`Executor`] with its run state; the rooms
+//! are its submodules: `schedule` runs blocks and steps (conflicts, retry, recover, the step
+//! budget, the timeline, the log); `steps` does what each leaf step does; `frames` resolves frames
+//! at run time; `handling` moves arms, picks and places; `localize` docks, sees markers, touches
+//! and fits; `vision` scans QR codes and measures a scanner's pose; `failure` is what a failed
+//! step is ([`FailureKind`], [`Failure`]). [`eval`] evaluates plan expressions and [`trace`]
+//! records what each step touched.
+
+pub mod eval;
+mod failure;
+mod frames;
+mod handling;
+mod localize;
+mod schedule;
+mod steps;
+pub mod trace;
+mod vision;
+
+use failure::ExecError;
+pub use failure::{Failure, FailureKind, FrameFailure};
+pub use handling::is_vacuum;
+pub use labflow_check::motion::touch_layout;
+
+use eval::Scope;
+use labflow_check::bounds::MAX_ITERATIONS;
+use labflow_check::model::Lab;
+use labflow_check::motion;
+use labflow_check::plan::{Expr, Plan, Rough};
+use labflow_check::script::ScriptRuntime;
+use labflow_check::source::Location;
+use labflow_check::value::{from_plan, RtValue};
+use labflow_drivers::traits::Arm;
+use labflow_drivers::units::{Millimetres, MillimetresPerSecond, Newtons};
+use labflow_drivers::Devices;
+use nalgebra::Isometry3;
+use serde::Serialize;
+use std::collections::HashMap;
+use std::sync::atomic::AtomicU32;
+use std::sync::{Arc, Mutex, MutexGuard};
+use trace::{Trace, TraceEntry};
+
+/// The default step budget of a run ([`ExecOptions::max_steps`]): the run's bound.
+pub const MAX_STEPS: u64 = labflow_check::bounds::MAX_STEPS;
+
+#[derive(Clone, Debug)]
+pub struct ExecOptions {
+    /// Iterations after which a `repeat until` is taken to be stuck.
+    pub max_iterations: u64,
+    /// Step attempts after which a run is stopped: a `repeat` with an enormous count, or retries
+    /// without end, would otherwise never finish.
+    pub max_steps: u64,
+    pub probe_speed: MillimetresPerSecond,
+    /// Contact force at which a guarded move stops.
+    pub probe_force: Newtons,
+    /// How far before a face a touch starts.
+    pub probe_approach: Millimetres,
+    /// How far above a pick or place the arm approaches from.
+    pub approach: Millimetres,
+    /// Frames per second of a `measure`.
+    pub frame_rate: f64,
+    /// The camera's distance above a marker it localizes.
+    pub view_distance: Millimetres,
+    /// Overrides every `localize` strategy (`--strategy`).
+    pub strategy: Option<(Option<Rough>, bool)>,
+    /// Keep a timeline entry for each step run.
+    pub timeline: bool,
+    /// Stops the run, and every device, when notified (Ctrl-C).
+    pub cancel: Option<Arc<tokio::sync::Notify>>,
+    /// Seeds `random()` in script functions, so that a dry-run repeats exactly.
+    pub seed: u64,
+    /// Record what each step touched ([`RunReport::trace`]), to check claims against.
+    pub trace: bool,
+}
+
+impl Default for ExecOptions {
+    fn default() -> ExecOptions {
+        ExecOptions {
+            max_iterations: MAX_ITERATIONS,
+            max_steps: MAX_STEPS,
+            probe_speed: motion::PROBE_SPEED,
+            probe_force: motion::PROBE_FORCE,
+            probe_approach: motion::PROBE_APPROACH,
+            approach: motion::APPROACH,
+            frame_rate: motion::FRAME_RATE,
+            view_distance: motion::VIEW_DISTANCE,
+            strategy: None,
+            timeline: true,
+            cancel: None,
+            seed: 0,
+            trace: false,
+        }
+    }
+}
+
+/// One step as it ran.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TimelineEntry {
+    pub step: u32,
+    pub kind: &'static str,
+    pub line: usize,
+    /// Seconds from the start of the run.
+    pub start: f64,
+    pub duration: f64,
+    pub devices: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LogEntry {
+    pub time: f64,
+    pub step: u32,
+    pub text: String,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RunReport {
+    /// Seconds from start to end (virtual in a dry-run).
+    pub duration: f64,
+    pub steps: u64,
+    pub timeline: Vec<TimelineEntry>,
+    pub logs: Vec<LogEntry>,
+    pub retries: u32,
+    pub recovered: u32,
+    /// The kinds of the failures a `recover` block handled.
+    pub recovered_failures: Vec<FailureKind>,
+    pub failure: Option<Failure>,
+    /// Devices that could not be stopped after a failure.
+    pub stop_failures: Vec<String>,
+    /// For each arm, the largest share of its reach a move used.
+    pub reach_used: std::collections::BTreeMap<String, f64>,
+    /// What each step touched, when [`ExecOptions::trace`] asked for it.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub trace: Vec<TraceEntry>,
+}
+
+type StepResult = Result<(), Box<Failure>>;
+
+#[derive(Clone, Debug)]
+struct Localized {
+    world_from_inst: Isometry3<f64>,
+    world_from_marker: Isometry3<f64>,
+    fresh: bool,
+}
+
+#[derive(Default)]
+struct RunState {
+    params: HashMap<String, RtValue>,
+    vars: HashMap<String, RtValue>,
+    zone_empty: HashMap<String, bool>,
+    localized: HashMap<String, Localized>,
+    /// The last known tool flange of each arm, in its base frame.
+    tool: HashMap<String, Isometry3<f64>>,
+    timeline: Vec<TimelineEntry>,
+    logs: Vec<LogEntry>,
+    steps: u64,
+    /// Step attempts begun, retries included, against `max_steps`.
+    attempts: u64,
+    /// The step begun last, for where a cancelled run stopped.
+    last_started: Option<u32>,
+    retries: u32,
+    recovered: u32,
+    recovered_failures: Vec<FailureKind>,
+    reach_used: std::collections::BTreeMap<String, f64>,
+}
+
+pub struct Executor<'a> {
+    plan: &'a Plan,
+    devices: &'a Devices,
+    options: ExecOptions,
+    state: Mutex<RunState>,
+    start: tokio::time::Instant,
+    /// Where to publish the id of each step as it starts (the simulator's fault injection).
+    progress: Option<Arc<AtomicU32>>,
+    /// The plan's script functions, compiled; the error if they do not compile.
+    scripts: Option<Result<ScriptRuntime, String>>,
+    trace: Option<Arc<Trace>>,
+}
+
+impl<'a> Executor<'a> {
+    pub fn new(plan: &'a Plan, devices: &'a Devices, options: ExecOptions) -> Executor<'a> {
+        let mut state = RunState::default();
+        for param in &plan.params {
+            state.params.insert(param.name.clone(), from_plan(&param.value));
+        }
+        let scripts = (!plan.scripts.is_empty()).then(|| ScriptRuntime::new(&plan.scripts, &plan.lab.script_limits, options.seed));
+        let trace = options.trace.then(Arc::default);
+        Executor { plan, devices, options, state: Mutex::new(state), start: tokio::time::Instant::now(), progress: None, scripts, trace }
+    }
+
+    pub fn with_progress(mut self, progress: Arc<AtomicU32>) -> Executor<'a> {
+        self.progress = Some(progress);
+        self
+    }
+
+    fn lab(&self) -> &Lab {
+        &self.plan.lab
+    }
+
+    fn state(&self) -> MutexGuard<'_, RunState> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn now(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// Runs the plan to its end or its first unhandled failure, then stops every device if it
+    /// failed.
+    pub async fn run(self) -> RunReport {
+        // Where each arm's tool is before the protocol moves it, so that a pose in `ARM.tool` (or
+        // on a camera it carries) is known from the first step, as the checker takes it to be.
+        for arm in &self.plan.lab.arms {
+            if let Ok(device) = self.devices.arm(&arm.name) {
+                if let Ok(pose) = device.current_pose().await {
+                    self.state().tool.insert(arm.name.clone(), pose);
+                }
+            }
+        }
+        let result = match self.options.cancel.clone() {
+            Some(cancel) => tokio::select! {
+                // The run first, so that a cancellation already pending finds its first step begun.
+                biased;
+                result = self.block(&self.plan.steps) => result,
+                _ = cancel.notified() => {
+                    // Where it stopped: the step begun last (the whole program before any).
+                    let last = self.state().last_started;
+                    let step = last.and_then(|id| self.plan.walk().into_iter().find(|s| s.id == id));
+                    Err(Box::new(Failure {
+                        step: step.map_or(0, |s| s.id),
+                        kind: step.map_or("run", |s| s.kind.name()),
+                        location: step.map(|s| s.location.clone()).unwrap_or(Location {
+                            file: self.plan.source.clone(),
+                            line: 1,
+                            column: 1,
+                            end_line: 1,
+                            end_column: 1,
+                        }),
+                        reason: "interrupted".to_string(),
+                        failure: FailureKind::Cancelled,
+                        recoverable: false,
+                    }))
+                }
+            },
+            None => self.block(&self.plan.steps).await,
+        };
+        let mut stop_failures = Vec::new();
+        if result.is_err() {
+            for (device, error) in self.devices.stop_all().await {
+                stop_failures.push(format!("{device}: {error}"));
+            }
+        }
+        let duration = self.now();
+        let state = self.state.into_inner().unwrap_or_else(|p| p.into_inner());
+        RunReport {
+            duration,
+            steps: state.steps,
+            timeline: state.timeline,
+            logs: state.logs,
+            retries: state.retries,
+            recovered: state.recovered,
+            recovered_failures: state.recovered_failures,
+            failure: result.err().map(|f| *f),
+            stop_failures,
+            reach_used: state.reach_used,
+            trace: self.trace.map(|t| t.entries()).unwrap_or_default(),
+        }
+    }
+
+    fn eval(&self, expr: &Expr) -> Result<RtValue, ExecError> {
+        let state = self.state();
+        let scripts = match &self.scripts {
+            None => None,
+            Some(Ok(runtime)) => Some(runtime),
+            Some(Err(message)) => return Err(ExecError::Mistake(message.clone())),
+        };
+        let scope = Scope { lab: self.lab(), params: &state.params, vars: &state.vars, zone_empty: &state.zone_empty, scripts };
+        scope.eval(expr).map_err(ExecError::from)
+    }
+}

@@ -1,0 +1,296 @@
+//! Scheduling: how a block's steps run. A step starts once no running step conflicts with it (one
+//! writes a resource the other reads or writes, or either is a barrier or claims nothing; under
+//! `--strategy` a step with a localization runs alone); when one fails, the steps already running
+//! finish before the failure goes on. Here too: `on failure retry` and `recover`, the step
+//! budget, loops and branches, names going out of scope at a block's end, the timeline and the log.
+
+use super::trace::touch;
+use super::{ExecError, Executor, Failure, LogEntry, StepResult, TimelineEntry};
+use futures::future::BoxFuture;
+use futures::stream::{FuturesUnordered, StreamExt};
+use labflow_check::claims::Access;
+use labflow_check::plan::{Resource, StationRef, Step, StepKind};
+use labflow_check::value::RtValue;
+use std::sync::atomic::Ordering;
+
+impl Executor<'_> {
+    // --- blocks and steps -------------------------------------------------------------------
+
+    /// Runs a block: each step starts once no running step conflicts with it.
+    pub(super) fn block<'s>(&'s self, steps: &'s [Step]) -> BoxFuture<'s, StepResult> {
+        Box::pin(async move {
+            let mut running: FuturesUnordered<BoxFuture<'s, (usize, StepResult)>> = FuturesUnordered::new();
+            // Running steps, and whether each runs alone.
+            let mut busy: Vec<(usize, &'s Step, bool)> = Vec::new();
+            let mut bound: Vec<(String, Option<RtValue>)> = Vec::new();
+            for (index, step) in steps.iter().enumerate() {
+                let alone = self.runs_alone(step);
+                while busy.iter().any(|(_, other, other_alone)| alone || *other_alone || conflicts(other, step)) {
+                    let Some((done, result)) = running.next().await else { break };
+                    busy.retain(|(i, _, _)| *i != done);
+                    if let Err(failure) = result {
+                        // The steps still running finish first: none is dropped half-way (a
+                        // release that never opened the gripper), as the checker assumes.
+                        while running.next().await.is_some() {}
+                        self.restore(bound);
+                        return Err(failure);
+                    }
+                }
+                if let StepKind::Let { name, .. } | StepKind::Scan { into: Some(name), .. } | StepKind::Measure { into: Some(name), .. } =
+                    &step.kind
+                {
+                    let previous = self.state().vars.get(name).cloned();
+                    bound.push((name.clone(), previous));
+                }
+                running.push(Box::pin(async move { (index, self.traced(step).await) }));
+                busy.push((index, step, alone));
+            }
+            while let Some((_, result)) = running.next().await {
+                if let Err(failure) = result {
+                    while running.next().await.is_some() {}
+                    self.restore(bound);
+                    return Err(failure);
+                }
+            }
+            self.restore(bound);
+            Ok(())
+        })
+    }
+
+    /// A step whose claims the run's options make wrong runs alone: `--strategy` may turn a
+    /// localization into one that docks the base, which its plan did not claim.
+    fn runs_alone(&self, step: &Step) -> bool {
+        fn localizes(step: &Step) -> bool {
+            matches!(step.kind, StepKind::Localize { .. })
+                || step.kind.bodies().into_iter().flatten().any(localizes)
+                || step.on_failure.as_ref().and_then(|h| h.recover.as_ref()).is_some_and(|r| r.iter().any(localizes))
+        }
+        self.options.strategy.is_some() && localizes(step)
+    }
+
+    /// One step, with what it touches recorded when the run is traced.
+    async fn traced(&self, step: &Step) -> StepResult {
+        let Some(trace) = &self.trace else { return self.step(step).await };
+        let entry = trace.begin(step.id, self.now());
+        let result = trace.clone().scope(entry, self.step(step)).await;
+        trace.end(entry, self.now());
+        result
+    }
+
+    /// Names bound in a block go out of scope at its end.
+    fn restore(&self, bound: Vec<(String, Option<RtValue>)>) {
+        let mut state = self.state();
+        for (name, previous) in bound.into_iter().rev() {
+            touch(Access::Write, || Resource::Var(name.clone()));
+            match previous {
+                Some(v) => state.vars.insert(name, v),
+                None => state.vars.remove(&name),
+            };
+        }
+    }
+
+    fn fail(&self, step: &Step, error: &ExecError) -> Box<Failure> {
+        Box::new(Failure {
+            step: step.id,
+            kind: step.kind.name(),
+            location: step.location.clone(),
+            reason: error.reason(),
+            failure: error.kind(),
+            recoverable: error.kind().recoverable(),
+        })
+    }
+
+    /// One step with its handlers.
+    async fn step(&self, step: &Step) -> StepResult {
+        if let Some(progress) = &self.progress {
+            progress.fetch_max(step.id, Ordering::Relaxed);
+        }
+        let retries = match step.on_failure.as_ref().and_then(|h| h.retry.as_ref()) {
+            Some(expr) => match self.eval(expr) {
+                Ok(RtValue::Count(n)) if n > labflow_check::bounds::MAX_RETRIES => {
+                    return Err(self.fail(
+                        step,
+                        &ExecError::Bound(format!("a step is retried at most {} times, not {n}", labflow_check::bounds::MAX_RETRIES)),
+                    ))
+                }
+                Ok(RtValue::Count(n)) => n,
+                Ok(other) => {
+                    return Err(self.fail(step, &ExecError::Type(format!("a number of retries is a count, not {}", other.describe()))))
+                }
+                Err(e) => return Err(self.fail(step, &e)),
+            },
+            None => 0,
+        };
+        let mut attempt = 0;
+        loop {
+            {
+                let mut state = self.state();
+                state.attempts += 1;
+                state.last_started = Some(step.id);
+                if state.attempts > self.options.max_steps {
+                    drop(state);
+                    let error = ExecError::Bound(format!(
+                        "the run went past {} steps, so it was stopped: a loop this long is a mistake (or raise the limit)",
+                        self.options.max_steps
+                    ));
+                    return Err(self.fail(step, &error));
+                }
+            }
+            let started = self.now();
+            let outcome = self.step_once(step).await;
+            if let Some(Ok(scripts)) = &self.scripts {
+                for text in scripts.take_printed() {
+                    self.log(step.id, format!("script: {text}"));
+                }
+            }
+            let failure = match outcome {
+                Ok(()) => {
+                    self.record(step, started);
+                    return Ok(());
+                }
+                // A failure inside a compound step was reported where it happened.
+                Err(Outcome::Nested(failure)) => failure,
+                Err(Outcome::Here(error)) => {
+                    self.record(step, started);
+                    self.fail(step, &error)
+                }
+            };
+            // A refusal, a mistake or a cancellation stops the run where it happened, however
+            // deep: no retry or `recover` around it may swallow it.
+            if !failure.failure.recoverable() {
+                return Err(failure);
+            }
+            if attempt < retries {
+                attempt += 1;
+                self.state().retries += 1;
+                self.log(step.id, format!("retry {attempt} of {retries} after: {}", failure.reason));
+                continue;
+            }
+            match step.on_failure.as_ref().and_then(|h| h.recover.as_ref()) {
+                Some(recover) => {
+                    {
+                        let mut state = self.state();
+                        state.recovered += 1;
+                        state.recovered_failures.push(failure.failure);
+                    }
+                    self.log(step.id, format!("recovering from: {} (line {})", failure.reason, failure.location.line));
+                    return self.block(recover).await;
+                }
+                None => return Err(failure),
+            }
+        }
+    }
+
+    fn record(&self, step: &Step, started: f64) {
+        let mut state = self.state();
+        state.steps += 1;
+        if !self.options.timeline
+            || step.resources.iter().all(|r| !r.is_device()) && !matches!(step.kind, StepKind::Wait { .. } | StepKind::WaitFor { .. })
+        {
+            return;
+        }
+        if !step.kind.bodies().is_empty() {
+            return;
+        }
+        // The devices it uses; those it only reads (the base under an arm) are not its own.
+        let devices: Vec<String> = step
+            .resources
+            .iter()
+            .filter(|r| !step.reads.contains(r))
+            .filter_map(|r| match r {
+                Resource::Arm(a) | Resource::Base(a) | Resource::Camera(a) | Resource::Scanner(a) => Some(a.clone()),
+                Resource::Station(StationRef::Name(s)) => Some(s.clone()),
+                Resource::Station(StationRef::Var(v)) => match state.vars.get(v) {
+                    Some(RtValue::Entity { name, .. }) => Some(name.clone()),
+                    _ => None,
+                },
+                Resource::Frames(_) | Resource::Zone(_) | Resource::Var(_) => None,
+            })
+            .collect();
+        let end = self.now();
+        state.timeline.push(TimelineEntry {
+            step: step.id,
+            kind: step.kind.name(),
+            line: step.location.line,
+            start: started,
+            duration: end - started,
+            devices: devices.join(", "),
+        });
+    }
+
+    pub(super) fn log(&self, step: u32, text: String) {
+        let time = self.now();
+        self.state().logs.push(LogEntry { time, step, text });
+    }
+
+    async fn step_once(&self, step: &Step) -> Result<(), Outcome> {
+        match &step.kind {
+            StepKind::Repeat { count, body } => {
+                let n = match self.eval(count).map_err(Outcome::Here)? {
+                    RtValue::Count(n) => n,
+                    other => return Err(Outcome::Here(ExecError::Type(format!("`repeat` needs a count, not {}", other.describe())))),
+                };
+                for _ in 0..n {
+                    self.block(body).await.map_err(Outcome::Nested)?;
+                }
+                Ok(())
+            }
+            StepKind::RepeatUntil { condition, body } => {
+                for _ in 0..self.options.max_iterations {
+                    self.block(body).await.map_err(Outcome::Nested)?;
+                    match self.eval(condition).map_err(Outcome::Here)? {
+                        RtValue::Bool(true) => return Ok(()),
+                        RtValue::Bool(false) => {}
+                        other => return Err(Outcome::Here(ExecError::Type(format!("the condition is {}, not a bool", other.describe())))),
+                    }
+                }
+                Err(Outcome::Here(ExecError::Bound(format!("the loop did not end after {} iterations", self.options.max_iterations))))
+            }
+            StepKind::ForEach { var, list, body } => {
+                let items = match self.eval(list).map_err(Outcome::Here)? {
+                    RtValue::List(items) => items,
+                    other => return Err(Outcome::Here(ExecError::Type(format!("`for` needs a list, not {}", other.describe())))),
+                };
+                let previous = self.state().vars.get(var).cloned();
+                let mut result = Ok(());
+                for item in items {
+                    touch(Access::Write, || Resource::Var(var.clone()));
+                    self.state().vars.insert(var.clone(), item);
+                    if let Err(f) = self.block(body).await {
+                        result = Err(Outcome::Nested(f));
+                        break;
+                    }
+                }
+                self.restore(vec![(var.clone(), previous)]);
+                result
+            }
+            StepKind::If { branches, otherwise } => {
+                for branch in branches {
+                    if let RtValue::Bool(true) = self.eval(&branch.condition).map_err(Outcome::Here)? {
+                        return self.block(&branch.body).await.map_err(Outcome::Nested);
+                    }
+                }
+                match otherwise {
+                    Some(body) => self.block(body).await.map_err(Outcome::Nested),
+                    None => Ok(()),
+                }
+            }
+            _ => self.device_step(step).await.map_err(Outcome::Here),
+        }
+    }
+}
+
+enum Outcome {
+    Here(ExecError),
+    Nested(Box<Failure>),
+}
+
+/// Whether two steps may not run at once: either is a barrier (or claims nothing), or one changes
+/// a resource the other reads or changes. Readers of a resource share it.
+fn conflicts(a: &Step, b: &Step) -> bool {
+    if a.barrier || b.barrier || a.resources.is_empty() || b.resources.is_empty() {
+        return true;
+    }
+    let writes = |step: &Step, r: &Resource| !step.reads.contains(r);
+    a.resources.iter().any(|x| b.resources.iter().any(|y| labflow_check::claims::overlap(x, y) && (writes(a, x) || writes(b, y))))
+}
