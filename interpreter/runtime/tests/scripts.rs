@@ -297,7 +297,12 @@ fn numbers_cross_bit_for_bit() {
     let awkward = 0.1 + 0.2;
     assert_eq!(call("same", RtValue::Number(awkward)), Ok(RtValue::Number(awkward)));
     assert_eq!(call("big", RtValue::Count(i64::MAX as u64)), Ok(RtValue::Count(i64::MAX as u64)));
-    assert!(call("big", RtValue::Count(u64::MAX)).is_err_and(|e| e.contains("too large")));
+    // A count too large for Rhai's integer is refused on the way in, as a failed call of `big`.
+    let refused = call("big", RtValue::Count(u64::MAX));
+    assert!(
+        matches!(&refused, Err(labflow_runtime::scripts::ScriptError::Call { function, message }) if function == "big" && message.contains("too large")),
+        "{refused:?}"
+    );
     assert_eq!(
         call("third", RtValue::Quantity { value: 1.0, dim: Dim::LENGTH }),
         Ok(RtValue::Quantity { value: 1.0 / 3.0, dim: Dim::LENGTH })

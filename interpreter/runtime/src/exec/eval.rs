@@ -2,6 +2,7 @@
 //! whether they are a type or unit mistake (what the checker rules out) or a value only the run
 //! knows.
 
+use crate::scripts::ScriptError;
 use labflow_check::claims::Access;
 use labflow_check::model::{Frame, Lab};
 use labflow_check::plan::{Expr, FramePath, Resource};
@@ -21,8 +22,9 @@ pub struct Scope<'a> {
     pub scripts: Option<&'a labflow_check::script::ScriptRuntime>,
 }
 
-/// Why an expression could not be evaluated.
-#[derive(Clone, Debug, PartialEq)]
+/// Why an expression could not be evaluated: its kind, and the message a failure gives.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{message}")]
 pub struct EvalError {
     pub kind: EvalErrorKind,
     pub message: String,
@@ -44,15 +46,17 @@ impl EvalError {
     }
 }
 
-impl From<String> for EvalError {
-    fn from(message: String) -> EvalError {
-        EvalError { kind: EvalErrorKind::Value, message }
+impl EvalError {
+    /// A value only the run knows that cannot be used.
+    pub fn value(message: impl Into<String>) -> EvalError {
+        EvalError { kind: EvalErrorKind::Value, message: message.into() }
     }
 }
 
-impl From<&str> for EvalError {
-    fn from(message: &str) -> EvalError {
-        EvalError::from(message.to_string())
+/// A script call that failed is a value the run cannot use: the checker could not run it.
+impl From<ScriptError> for EvalError {
+    fn from(error: ScriptError) -> EvalError {
+        EvalError::value(error.to_string())
     }
 }
 
@@ -192,15 +196,15 @@ impl Scope<'_> {
                     .entries
                     .iter()
                     .find(|(l, _)| l == label)
-                    .ok_or_else(|| format!("bins `{name}` have no bin for the label \"{label}\""))?;
+                    .ok_or_else(|| EvalError::value(format!("bins `{name}` have no bin for the label \"{label}\"")))?;
                 Ok(RtValue::Pose { pose: pose.isometry(), frame: Some(pose.frame.clone()) })
             }
             (RtValue::List(items), RtValue::Count(i)) => items
                 .get(*i as usize)
                 .cloned()
-                .ok_or_else(|| EvalError::from(format!("index {i} is past the end of a list of {}", items.len()))),
+                .ok_or_else(|| EvalError::value(format!("index {i} is past the end of a list of {}", items.len()))),
             (RtValue::Map(entries), RtValue::Text(key)) => {
-                entries.get(key).cloned().ok_or_else(|| EvalError::from(format!("the map has no key \"{key}\"")))
+                entries.get(key).cloned().ok_or_else(|| EvalError::value(format!("the map has no key \"{key}\"")))
             }
             (base, index) => Err(EvalError::ty(format!("cannot index {} with {}", base.describe(), index.describe()))),
         }
@@ -306,12 +310,14 @@ fn binary(op: &str, l: &RtValue, r: &RtValue) -> EvalResult {
                     (Count(_), Count(_)) => Number(x - y),
                     _ => quantity(x - y, da),
                 },
-                "*" => quantity(x * y, da.times(db).ok_or("the unit of this product has an exponent beyond ±127")?),
+                "*" => {
+                    quantity(x * y, da.times(db).ok_or_else(|| EvalError::value("the unit of this product has an exponent beyond ±127"))?)
+                }
                 "/" => {
                     if y == 0.0 {
-                        return Err(EvalError::from("division by zero"));
+                        return Err(EvalError::value("division by zero"));
                     }
-                    quantity(x / y, da.per(db).ok_or("the unit of this quotient has an exponent beyond ±127")?)
+                    quantity(x / y, da.per(db).ok_or_else(|| EvalError::value("the unit of this quotient has an exponent beyond ±127"))?)
                 }
                 "<" => Bool(x < y),
                 "<=" => Bool(x <= y),

@@ -1,8 +1,10 @@
 //! What a failed step is: its kind, and the reason in words.
 
 use super::eval::{EvalError, EvalErrorKind};
+use crate::scripts::ScriptError;
 use labflow_check::source::Location;
 use labflow_drivers::error::{DeviceFailure, DriverError};
+use labflow_drivers::geometry::GeometryError;
 use serde::Serialize;
 
 /// What kind of failure stopped a step, and so whether anything may handle it.
@@ -100,23 +102,46 @@ pub struct Failure {
     pub recoverable: bool,
 }
 
-#[derive(Debug)]
+/// Why a step failed, inside the executor. Each variant says the failure's kind
+/// ([`ExecError::kind`]); its message is the reason a [`Failure`] gives.
+#[derive(Debug, thiserror::Error)]
 pub(super) enum ExecError {
-    Driver(DriverError),
+    /// A device's error, or the limiter's refusal.
+    #[error(transparent)]
+    Driver(#[from] DriverError),
     /// See [`FailureKind::Mistake`].
+    #[error("{0}")]
     Mistake(String),
     /// See [`FailureKind::Type`].
+    #[error("{0}")]
     Type(String),
+    /// See [`FailureKind::Frame`].
+    #[error("{1}")]
     Frame(FrameFailure, String),
+    /// See [`FailureKind::Bound`].
+    #[error("{0}")]
     Bound(String),
+    /// The plan's script functions do not compile: a mistake (the plan was changed after it was
+    /// checked).
+    #[error(transparent)]
+    Script(#[from] ScriptError),
+    /// The touches of a localization do not determine a pose: a mistake.
+    #[error("the touch points do not fit: {0}")]
+    TouchFit(#[source] GeometryError),
+    /// A zone scanned with no pixel-to-table homography among the devices: a mistake.
+    #[error("zone `{zone}` has no homography")]
+    NoHomography { zone: String },
+    /// A QR code's centroid the zone's homography sends to infinity: a mistake.
+    #[error("the homography maps this pixel to infinity")]
+    HomographyAtInfinity,
+    /// A scanner whose landmark markers the lab does not have: a mistake.
+    #[error("no markers `{set}`")]
+    NoMarkers { set: String },
 }
 
 impl ExecError {
     pub(super) fn reason(&self) -> String {
-        match self {
-            ExecError::Driver(e) => e.to_string(),
-            ExecError::Mistake(e) | ExecError::Type(e) | ExecError::Frame(_, e) | ExecError::Bound(e) => e.clone(),
-        }
+        self.to_string()
     }
 
     /// Retries and recover blocks handle device failures; a refusal, or a value that cannot be
@@ -124,17 +149,16 @@ impl ExecError {
     pub(super) fn kind(&self) -> FailureKind {
         match self {
             ExecError::Driver(e) => FailureKind::of_driver(e),
-            ExecError::Mistake(_) => FailureKind::Mistake,
             ExecError::Type(_) => FailureKind::Type,
             ExecError::Frame(f, _) => FailureKind::Frame(*f),
             ExecError::Bound(_) => FailureKind::Bound,
+            ExecError::Mistake(_)
+            | ExecError::Script(_)
+            | ExecError::TouchFit(_)
+            | ExecError::NoHomography { .. }
+            | ExecError::HomographyAtInfinity
+            | ExecError::NoMarkers { .. } => FailureKind::Mistake,
         }
-    }
-}
-
-impl From<DriverError> for ExecError {
-    fn from(e: DriverError) -> ExecError {
-        ExecError::Driver(e)
     }
 }
 
@@ -147,14 +171,47 @@ impl From<EvalError> for ExecError {
     }
 }
 
-impl From<String> for ExecError {
-    fn from(e: String) -> ExecError {
-        ExecError::Mistake(e)
-    }
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use labflow_drivers::geometry::GeometryError;
 
-impl From<&str> for ExecError {
-    fn from(e: &str) -> ExecError {
-        ExecError::Mistake(e.to_string())
+    /// The typed errors say what the strings they replaced said, word for word, and are the kind
+    /// those strings were (a stringly error was a mistake).
+    #[test]
+    fn typed_errors_keep_their_messages_and_kinds() {
+        let cases: Vec<(ExecError, &str, FailureKind)> = vec![
+            (ExecError::NoHomography { zone: "table".into() }, "zone `table` has no homography", FailureKind::Mistake),
+            (ExecError::HomographyAtInfinity, "the homography maps this pixel to infinity", FailureKind::Mistake),
+            (ExecError::NoMarkers { set: "ws".into() }, "no markers `ws`", FailureKind::Mistake),
+            (
+                ExecError::TouchFit(GeometryError::Degenerate("the first three points of face 0 are collinear".into())),
+                "the touch points do not fit: the touch geometry is degenerate: the first three points of face 0 are collinear",
+                FailureKind::Mistake,
+            ),
+            (ExecError::Script(ScriptError::Compile("line 3: bad".into())), "line 3: bad", FailureKind::Mistake),
+            (
+                ExecError::Frame(FrameFailure::Stale, "`a.inst` is stale".into()),
+                "`a.inst` is stale",
+                FailureKind::Frame(FrameFailure::Stale),
+            ),
+            (ExecError::Bound("too long".into()), "too long", FailureKind::Bound),
+            (ExecError::Type("not a count".into()), "not a count", FailureKind::Type),
+            (ExecError::Driver(DriverError::NoMarkerSeen), "no marker was seen", FailureKind::Device(DeviceFailure::MarkerNotSeen)),
+        ];
+        for (error, message, kind) in cases {
+            assert_eq!(error.reason(), message);
+            assert_eq!(error.kind(), kind, "{message}");
+        }
+        // Only the device's failure may be retried or recovered from.
+        assert!(ExecError::Driver(DriverError::NoMarkerSeen).kind().recoverable());
+        assert!(!ExecError::NoHomography { zone: "t".into() }.kind().recoverable());
+    }
+
+    #[test]
+    fn an_evaluation_error_keeps_its_kind() {
+        assert_eq!(ExecError::from(EvalError::ty("a speed in seconds")).kind(), FailureKind::Type);
+        let value = ExecError::from(EvalError::value("division by zero"));
+        assert_eq!((value.kind(), value.reason().as_str()), (FailureKind::Mistake, "division by zero"));
     }
 }

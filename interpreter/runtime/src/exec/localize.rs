@@ -106,7 +106,6 @@ impl Executor<'_> {
         if let Ok(now) = self.devices.arm(arm)?.current_pose().await {
             self.state().tool.insert(arm.to_string(), now);
         }
-        geometry::fine_pose_least_squares(layout, &touches, tip_radius, world_from_marker)
-            .map_err(|e| ExecError::Mistake(format!("the touch points do not fit: {e}")))
+        geometry::fine_pose_least_squares(layout, &touches, tip_radius, world_from_marker).map_err(ExecError::TouchFit)
     }
 }

@@ -32,6 +32,7 @@ pub use failure::{Failure, FailureKind, FrameFailure};
 pub use handling::is_vacuum;
 pub use labflow_check::motion::touch_layout;
 
+use crate::scripts::{self, ScriptError};
 use eval::Scope;
 use labflow_check::bounds::MAX_ITERATIONS;
 use labflow_check::model::Lab;
@@ -182,7 +183,7 @@ pub struct Executor<'a> {
     /// Where to publish the id of each step as it starts (the simulator's fault injection).
     progress: Option<Arc<AtomicU32>>,
     /// The plan's script functions, compiled; the error if they do not compile.
-    scripts: Option<Result<ScriptRuntime, String>>,
+    scripts: Option<Result<ScriptRuntime, ScriptError>>,
     trace: Option<Arc<Trace>>,
 }
 
@@ -192,7 +193,7 @@ impl<'a> Executor<'a> {
         for param in &plan.params {
             state.params.insert(param.name.clone(), from_plan(&param.value));
         }
-        let scripts = (!plan.scripts.is_empty()).then(|| ScriptRuntime::new(&plan.scripts, &plan.lab.script_limits, options.seed));
+        let scripts = (!plan.scripts.is_empty()).then(|| scripts::compile(&plan.scripts, &plan.lab.script_limits, options.seed));
         let trace = options.trace.then(Arc::default);
         Executor { plan, devices, options, state: Mutex::new(state), start: tokio::time::Instant::now(), progress: None, scripts, trace }
     }
@@ -281,7 +282,7 @@ impl<'a> Executor<'a> {
         let scripts = match &self.scripts {
             None => None,
             Some(Ok(runtime)) => Some(runtime),
-            Some(Err(message)) => return Err(ExecError::Mistake(message.clone())),
+            Some(Err(error)) => return Err(ExecError::Script(error.clone())),
         };
         let scope = Scope { lab: self.lab(), params: &state.params, vars: &state.vars, zone_empty: &state.zone_empty, scripts };
         scope.eval(expr).map_err(ExecError::from)

@@ -21,7 +21,8 @@ impl Executor<'_> {
             let observe = self.world_from(&zone.observe.frame)? * zone.observe.isometry();
             self.move_arm(&arm, &observe, self.arm_speed(&arm)).await?;
         }
-        let homography = *self.devices.homographies.get(zone_name).ok_or_else(|| format!("zone `{zone_name}` has no homography"))?;
+        let homography =
+            *self.devices.homographies.get(zone_name).ok_or_else(|| ExecError::NoHomography { zone: zone_name.to_string() })?;
         let detections = self.devices.vision_for(camera)?.detect_qr().await?;
         // One sticker is one object: detections in the same grid cell are the same part.
         let mut cells = BTreeSet::new();
@@ -32,7 +33,7 @@ impl Executor<'_> {
             if !cells.insert(cell) {
                 continue;
             }
-            let surface = apply_homography(&homography, &d.centroid).ok_or("the homography maps this pixel to infinity")?;
+            let surface = apply_homography(&homography, &d.centroid).ok_or(ExecError::HomographyAtInfinity)?;
             let pose = Isometry3::from_parts(Translation3::new(surface.x, surface.y, zone.pick_z.get()), zone.observe.isometry().rotation);
             out.push(RtValue::Detection { label: d.text, pose, frame: zone.frame.clone() });
         }
@@ -64,7 +65,7 @@ impl Executor<'_> {
             Some(other) => return Err(ExecError::Type(format!("an outlier filter is `iqr(k)`, not {}", other.describe()))),
             None => None,
         };
-        let set = self.lab().marker_set(&scanner.markers).cloned().ok_or_else(|| format!("no markers `{}`", scanner.markers))?;
+        let set = self.lab().marker_set(&scanner.markers).cloned().ok_or_else(|| ExecError::NoMarkers { set: scanner.markers.clone() })?;
         let vision = self.devices.vision_for(&scanner.camera)?;
         let camera_from_tip = scanner.tip.as_ref().map(|t| t.isometry()).unwrap_or_else(Isometry3::identity);
         let mut samples = Vec::new();
