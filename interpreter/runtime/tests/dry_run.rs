@@ -41,15 +41,64 @@ fn run(plan: &Plan, config: SimConfig) -> DryRun {
     dry_run(plan, &DryRunOptions { sim: config, ..DryRunOptions::default() })
 }
 
+/// The declared durations of the actions on the one path `protocols/cmc.lab` takes, in seconds
+/// (`stdlib/instruments.lab`; the protocol's stations override none of them). Each of its five
+/// cycles runs `receive`, `run` and `give` once at each of the three stations:
+///
+/// - pipetting station: 20 s + 6 min + 20 s = 20 + 360 + 20 = 400 s
+/// - plate sealer:      15 s + 45 s + 15 s  = 15 + 45 + 15  =  75 s
+/// - plate reader:      15 s + 2 min + 15 s = 15 + 120 + 15 = 150 s
+///
+/// 400 + 75 + 150 = 625 s a cycle; 5 × 625 = 3,125 s (52 min 5 s), over 5 × 3 × 3 = 45 actions.
+const CMC_ACTIONS_S: f64 = 3_125.0;
+
+/// What a cycle of `cmc.lab` can spend on everything but actions, at most, in the simulator
+/// (`drivers/src/sim/devices.rs`), in seconds. Virtual time only moves on to the end of a device
+/// call's wait, so the run lasts at most as long as all of its device calls together; this is the
+/// sum of the longest each non-action call can take (the figures are the simulator's, the lab's
+/// and `check::motion`'s):
+///
+/// - an arm move takes `max(distance / speed, angle / 90°/s) + 0.2 s`. Both ends of any move are
+///   within the GoFa's 950 mm reach of its base (the limiter refuses any target, or probe start
+///   or end, beyond it), give or take the arm's noise (σ 0.05 mm; 1 mm is 20 σ), so a move is at
+///   most 2 × 951 = 1,902 mm: at the lab's 250 mm/s, 7.608 s, more than a half turn's 2 s; so a
+///   long move takes at most 7.808 s;
+/// - a pick or a place is a long move above the target, 50 mm down at half speed (51 mm with
+///   noise: 51 / 125 + 0.2 = 0.608 s), the gripper (0.5 s), 50 mm up (51 / 250 + 0.2 = 0.404 s):
+///   7.808 + 0.608 + 0.5 + 0.404 = 9.32 s. A cycle has eight: the pick from the rack, a place and
+///   a pick at each station, the place at the rack: 8 × 9.32 = 74.56 s;
+/// - a `cv + touch` localization is a long move of the camera above the marker (7.808 s), one
+///   marker detection (1/30 s) and six guarded moves, each at most its travel (3 × the 10 mm probe
+///   approach = 30 mm) at the 10 mm/s probe speed, plus 1 s: 4 s. 7.808 + 1/30 + 24 = 31.8413 s,
+///   three a cycle: 95.524 s (rounded up);
+/// - each `goto` drives to another dock (the stations have a dock each, and each cycle starts
+///   from the reader's): 30 s, three a cycle: 90 s;
+/// - tokio's timer wakes a wait at the next whole millisecond: at most 1 ms more for each of the
+///   3 + 27 + 8 + 3 + 18 = 59 non-action waits of a cycle (drives, arm moves, grips, detections,
+///   touches): 0.059 s. (An action starts on a millisecond and lasts whole seconds: never late.)
+///
+/// 74.56 + 95.524 + 90 + 0.059 = 260.143 s a cycle.
+const CMC_MOTION_PER_CYCLE_S: f64 = 260.143;
+
 #[test]
-fn the_cmc_protocol_predicts_a_plausible_duration() {
+fn the_cmc_protocol_lasts_its_actions_and_at_most_its_motions_more() {
     let result = run(&plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab")), SimConfig::default());
     assert!(result.run.failure.is_none(), "{:?}", result.run.failure);
-    // The published stress test ran five cycles in 1 h 15 min; the instruments' declared durations
-    // alone are 5 × (6 min + 45 s + 2 min + 4 × 20 s-ish), so anything between 45 min and
-    // 1 h 45 min is a plausible prediction.
-    let minutes = result.run.duration / 60.0;
-    assert!((45.0..105.0).contains(&minutes), "predicted {minutes:.1} min");
+    // The one path: no retry and no recover block ran, so each action ran exactly once a cycle.
+    assert_eq!((result.run.retries, result.run.recovered), (0, 0));
+    let actions: Vec<_> = result.run.timeline.iter().filter(|e| e.kind == "action").collect();
+    assert_eq!(actions.len(), 45);
+    // The simulated instrument waits exactly its declared duration: the actions' total in the
+    // timeline is the declared total, to the clock's nanosecond.
+    let total_ns: u64 = actions.iter().map(|e| (e.duration * 1e9).round() as u64).sum();
+    assert_eq!(total_ns, 3_125_000_000_000);
+    // Actions never overlap (each claims its station, a station's three follow one another, and
+    // the stations and the cycles follow one another), so the run lasts at least their total; and
+    // at most the motions' allowance more.
+    let duration = result.run.duration;
+    assert!(duration >= CMC_ACTIONS_S, "{duration} s");
+    let allowance = 5.0 * CMC_MOTION_PER_CYCLE_S;
+    assert!(duration <= CMC_ACTIONS_S + allowance, "{duration} s is more than {CMC_ACTIONS_S} + {allowance} s");
     // Five cycles of three placements.
     assert_eq!(result.world.placements.len(), 15);
     for station in ["pipetting", "sealer", "reader"] {
@@ -58,12 +107,12 @@ fn the_cmc_protocol_predicts_a_plausible_duration() {
     // Placements are close: the touch localization is millimetre-accurate.
     let worst = result.world.placements.iter().map(|p| p.position_error.get()).fold(0.0, f64::max);
     assert!(worst < 3.0, "worst placement {worst:.2} mm");
-    // The timeline is in order and its durations add up to no more than the run.
+    // The timeline is in order and no entry ends after the run.
     let mut last = 0.0;
     for entry in &result.run.timeline {
         assert!(entry.start >= last - 1e-9);
         last = entry.start;
-        assert!(entry.start + entry.duration <= result.run.duration + 1e-6);
+        assert!(entry.start + entry.duration <= duration + 1e-6);
     }
 }
 
