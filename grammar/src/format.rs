@@ -8,8 +8,10 @@
 //! entries or items is kept; more collapse to one.
 
 use crate::ast::*;
+use crate::lexer::{self, TokenKind};
 use crate::lines::{self, LineEnding};
 use crate::span::FileId;
+use crate::visit::Visitor;
 use crate::Diagnostic;
 
 /// Lines are kept within this width where a layout choice exists.
@@ -35,18 +37,26 @@ pub fn format(source: &str) -> Result<String, Box<Diagnostic>> {
 fn format_lf(source: &str) -> Result<String, Box<Diagnostic>> {
     let module = crate::parse(FileId(0), source)?;
     // Script bodies are Rhai, printed verbatim with their comments.
-    let verbatim: Vec<(usize, usize)> = module
-        .items
-        .iter()
-        .filter_map(|item| match item {
-            Item::Script(ScriptFn { body: Some(body), .. }) => Some((body.span.start as usize, body.span.end as usize)),
-            _ => None,
-        })
-        .collect();
-    let comments = comments(source, &verbatim);
+    let comments = comments(source, &script_bodies(&module));
     let mut printer = Printer { source, comments, next_comment: 0, out: String::new(), indent: 0 };
     printer.module(&module);
     Ok(printer.finish())
+}
+
+/// The byte ranges of the module's script bodies, in order.
+pub fn script_bodies(module: &Module) -> Vec<(usize, usize)> {
+    struct Bodies(Vec<(usize, usize)>);
+    impl Visitor<'_> for Bodies {
+        fn visit_script_fn(&mut self, script: &ScriptFn) {
+            if let Some(body) = &script.body {
+                self.0.push((body.span.start as usize, body.span.end as usize));
+            }
+        }
+    }
+    let mut bodies = Bodies(Vec::new());
+    bodies.visit_module(module);
+    bodies.0.sort_unstable();
+    bodies.0
 }
 
 #[derive(Clone, Debug)]
@@ -55,55 +65,18 @@ struct Comment {
     text: String,
 }
 
-/// Every comment in the source, in order, found with the same rules as the grammar's: strings
-/// are skipped, `//` runs to the end of the line, `/* */` does not nest. The `verbatim` ranges
-/// (script bodies, sorted) are not Lab and are skipped.
+/// Every comment in the source, in order, as the lexer finds them (with the grammar's rules:
+/// texts are skipped, `//` runs to the end of the line, `/* */` does not nest). The `verbatim`
+/// ranges (script bodies, sorted) are not Lab and are skipped.
 fn comments(source: &str, verbatim: &[(usize, usize)]) -> Vec<Comment> {
-    let bytes = source.as_bytes();
-    let mut out = Vec::new();
-    let mut i = 0;
-    let mut skip = verbatim.iter().peekable();
-    while i < bytes.len() {
-        while skip.peek().is_some_and(|(_, end)| *end <= i) {
-            skip.next();
-        }
-        if let Some((start, end)) = skip.peek() {
-            if *start <= i {
-                i = *end;
-                continue;
-            }
-        }
-        match bytes[i] {
-            b'"' => {
-                i += 1;
-                while i < bytes.len() && bytes[i] != b'"' && !lines::is_break(bytes[i]) {
-                    if bytes[i] == b'\\' {
-                        i += 1;
-                    }
-                    i += 1;
-                }
-                i += 1;
-            }
-            b'/' if bytes.get(i + 1) == Some(&b'/') => {
-                let start = i;
-                while i < bytes.len() && !lines::is_break(bytes[i]) {
-                    i += 1;
-                }
-                out.push(Comment { start, text: source[start..i].trim_end().to_string() });
-            }
-            b'/' if bytes.get(i + 1) == Some(&b'*') => {
-                let start = i;
-                i += 2;
-                while i < bytes.len() && !(bytes[i] == b'*' && bytes.get(i + 1) == Some(&b'/')) {
-                    i += 1;
-                }
-                i = (i + 2).min(bytes.len());
-                out.push(Comment { start, text: source[start..i].to_string() });
-            }
-            _ => i += 1,
-        }
-    }
-    out
+    lexer::lex_outside(source, verbatim)
+        .into_iter()
+        .filter_map(|token| match token.kind {
+            TokenKind::LineComment { .. } => Some(Comment { start: token.start, text: token.text(source).trim_end().to_string() }),
+            TokenKind::BlockComment { .. } => Some(Comment { start: token.start, text: token.text(source).to_string() }),
+            TokenKind::Text { .. } | TokenKind::Number | TokenKind::Word | TokenKind::Unit | TokenKind::Operator | TokenKind::Punct => None,
+        })
+        .collect()
 }
 
 struct Printer<'s> {
@@ -450,10 +423,12 @@ impl Printer<'_> {
 
     fn stmt(&mut self, stmt: &Stmt) {
         let retry = stmt.retry.as_ref().map(|r| format!(" on failure retry {}", self.expr(r, 0))).unwrap_or_default();
-        let closing = match &stmt.kind {
-            StmtKind::Repeat { count, body } => Some(self.nested(&format!("repeat {}", self.expr(count, 0)), body)),
-            StmtKind::RepeatUntil { cond, body } => Some(self.nested(&format!("repeat until {}", self.expr(cond, 0)), body)),
-            StmtKind::For { var, iter, body } => Some(self.nested(&format!("for {} in {}", var.name, self.rhs(iter)), body)),
+        // The line the statement ends on: all of a simple statement, or the `}` that closes the
+        // last body of a compound one. Handlers go on it.
+        let last_line = match &stmt.kind {
+            StmtKind::Repeat { count, body } => self.nested(&format!("repeat {}", self.expr(count, 0)), body),
+            StmtKind::RepeatUntil { cond, body } => self.nested(&format!("repeat until {}", self.expr(cond, 0)), body),
+            StmtKind::For { var, iter, body } => self.nested(&format!("for {} in {}", var.name, self.rhs(iter)), body),
             StmtKind::If { branches, else_body } => {
                 let mut closing = String::new();
                 for (i, (cond, body)) in branches.iter().enumerate() {
@@ -464,31 +439,8 @@ impl Printer<'_> {
                 if let Some(body) = else_body {
                     closing = self.nested(&format!("{closing} else"), body);
                 }
-                Some(closing)
+                closing
             }
-            _ => None,
-        };
-        let simple = match &closing {
-            Some(_) => None,
-            None => Some(self.simple_stmt(&stmt.kind)),
-        };
-        let head_line = match (simple, closing) {
-            (Some(text), _) => format!("{text}{retry}"),
-            (None, Some(closing)) => format!("{closing}{retry}"),
-            (None, None) => retry,
-        };
-        match &stmt.recover {
-            Some(recover) => {
-                self.line(&format!("{head_line} recover {{"));
-                self.body_contents(recover);
-                self.line("}");
-            }
-            None => self.line(&head_line),
-        }
-    }
-
-    fn simple_stmt(&self, kind: &StmtKind) -> String {
-        match kind {
             StmtKind::Let { name, ty, value } => {
                 let ty = ty.as_ref().map(|t| format!(": {}", type_text(t))).unwrap_or_default();
                 format!("let {}{ty} = {}", name.name, self.rhs(value))
@@ -526,7 +478,15 @@ impl Printer<'_> {
             StmtKind::Scan(scan) => self.scan(scan),
             StmtKind::Measure(m) => self.measure(m),
             StmtKind::Action { target } => target.display(),
-            StmtKind::Repeat { .. } | StmtKind::RepeatUntil { .. } | StmtKind::For { .. } | StmtKind::If { .. } => String::new(),
+        };
+        let head_line = format!("{last_line}{retry}");
+        match &stmt.recover {
+            Some(recover) => {
+                self.line(&format!("{head_line} recover {{"));
+                self.body_contents(recover);
+                self.line("}");
+            }
+            None => self.line(&head_line),
         }
     }
 

@@ -7,9 +7,11 @@ pub mod ast;
 pub mod diagnostic;
 pub mod format;
 pub mod incremental;
+pub mod lexer;
 pub mod lines;
 mod parser;
 pub mod span;
+pub mod visit;
 
 pub use diagnostic::{Diagnostic, Label, Severity};
 pub use parser::{parse, parse_expression, parse_statement, MAX_EXPRESSION_DEPTH, MAX_NESTING};

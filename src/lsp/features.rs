@@ -4,6 +4,7 @@
 use super::text::{self, path_to_uri};
 use super::{Document, Server};
 use labflow_grammar::ast::{self, Entry, Item};
+use labflow_grammar::lexer::{self, TokenKind};
 use labflow_grammar::lines::is_break;
 use labflow_grammar::{FileId, Severity, Span};
 use labflow_interpreter::eval::members_of;
@@ -583,10 +584,9 @@ pub fn semantic_tokens(server: &Server, params: SemanticTokensParams) -> Option<
     let mut tokens: Vec<(usize, usize, u32, u32)> = Vec::new();
     // Script bodies are Rhai: they get Rhai's tokens, and the Lab lexer sees only the rest.
     let bodies = script_bodies(checked, &doc.text);
-    let mut lab_tokens = Vec::new();
-    let mut from = 0;
+    let ranges: Vec<(usize, usize)> = bodies.iter().map(|(start, end, _)| (*start, *end)).collect();
+    let lab_tokens = lexer::lex_outside(&doc.text, &ranges);
     for (body_start, body_end, params) in &bodies {
-        lab_tokens.extend(lex(&doc.text[from..*body_start]).into_iter().map(|(a, b, k)| (a + from, b + from, k)));
         for (a, b, kind) in lex_rhai(&doc.text[*body_start..*body_end]) {
             let (a, b) = (a + body_start, b + body_start);
             let ty = match kind {
@@ -601,18 +601,19 @@ pub fn semantic_tokens(server: &Server, params: SemanticTokensParams) -> Option<
             };
             tokens.push((a, b, token_index(ty), 0));
         }
-        from = *body_end;
     }
-    lab_tokens.extend(lex(&doc.text[from..]).into_iter().map(|(a, b, k)| (a + from, b + from, k)));
-    for (start, end, kind) in lab_tokens {
-        let (ty, modifiers) = match kind {
-            Token::Comment { doc: true } => (SemanticTokenType::COMMENT, 2),
-            Token::Comment { .. } => (SemanticTokenType::COMMENT, 0),
-            Token::Text => (SemanticTokenType::STRING, 0),
-            Token::Number => (SemanticTokenType::NUMBER, 0),
-            Token::Unit => (SemanticTokenType::MACRO, 0),
-            Token::Operator => (SemanticTokenType::OPERATOR, 0),
-            Token::Word => {
+    for token in lab_tokens {
+        let (start, end) = (token.start, token.end);
+        let (ty, modifiers) = match token.kind {
+            TokenKind::LineComment { doc: true } => (SemanticTokenType::COMMENT, 2),
+            TokenKind::LineComment { doc: false } | TokenKind::BlockComment { .. } => (SemanticTokenType::COMMENT, 0),
+            TokenKind::Text { .. } => (SemanticTokenType::STRING, 0),
+            TokenKind::Number => (SemanticTokenType::NUMBER, 0),
+            // A unit on the line of its number; on a later line the grammar reads it as a name.
+            TokenKind::Unit if !token.line_break_before => (SemanticTokenType::MACRO, 0),
+            TokenKind::Operator => (SemanticTokenType::OPERATOR, 0),
+            TokenKind::Punct => continue,
+            TokenKind::Word | TokenKind::Unit => {
                 let word = &doc.text[start..end];
                 let next = doc.text[end..].trim_start();
                 if labflow_grammar::KEYWORDS.contains(&word) {
@@ -807,96 +808,6 @@ fn lex_rhai(source: &str) -> Vec<(usize, usize, RhaiToken)> {
         } else {
             i += source[i..].chars().next().map(char::len_utf8).unwrap_or(1);
         }
-    }
-    out
-}
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Token {
-    Comment { doc: bool },
-    Text,
-    Number,
-    Unit,
-    Word,
-    Operator,
-}
-
-/// A small lexer with the grammar's rules for comments, strings, numbers and units.
-fn lex(source: &str) -> Vec<(usize, usize, Token)> {
-    let bytes = source.as_bytes();
-    let mut out = Vec::new();
-    let mut i = 0;
-    let mut after_number = false;
-    while i < bytes.len() {
-        let c = bytes[i];
-        let start = i;
-        if c == b'/' && bytes.get(i + 1) == Some(&b'/') {
-            let doc = bytes.get(i + 2) == Some(&b'/') && bytes.get(i + 3) != Some(&b'/');
-            while i < bytes.len() && !is_break(bytes[i]) {
-                i += 1;
-            }
-            out.push((start, i, Token::Comment { doc }));
-        } else if c == b'/' && bytes.get(i + 1) == Some(&b'*') {
-            i += 2;
-            while i < bytes.len() && !(bytes[i] == b'*' && bytes.get(i + 1) == Some(&b'/')) {
-                i += 1;
-            }
-            // A block comment that ends on its line may stand between a number and its unit.
-            let same_line = !labflow_grammar::lines::has_break(&source[start..i]);
-            i = (i + 2).min(bytes.len());
-            out.push((start, i, Token::Comment { doc: false }));
-            if same_line && after_number {
-                continue;
-            }
-        } else if c == b'"' {
-            i += 1;
-            while i < bytes.len() && bytes[i] != b'"' && !is_break(bytes[i]) {
-                if bytes[i] == b'\\' {
-                    i += 1;
-                }
-                i += 1;
-            }
-            i = (i + 1).min(bytes.len());
-            out.push((start, i, Token::Text));
-        } else if c.is_ascii_digit() {
-            while i < bytes.len() && (bytes[i].is_ascii_digit() || bytes[i] == b'.') {
-                i += 1;
-            }
-            out.push((start, i, Token::Number));
-            after_number = true;
-            continue;
-        } else if c.is_ascii_alphabetic() || c == b'_' {
-            while i < bytes.len() && (bytes[i].is_ascii_alphanumeric() || bytes[i] == b'_') {
-                i += 1;
-            }
-            // `mm/s` is one unit.
-            if after_number && bytes.get(i) == Some(&b'/') && bytes.get(i + 1).is_some_and(|b| b.is_ascii_alphabetic()) {
-                i += 1;
-                while i < bytes.len() && bytes[i].is_ascii_alphabetic() {
-                    i += 1;
-                }
-            }
-            let word = &source[start..i];
-            let is_unit = after_number && labflow_interpreter::units::find_unit(word).is_some();
-            out.push((start, i, if is_unit { Token::Unit } else { Token::Word }));
-        } else if b"+-*/<>=!".contains(&c) {
-            i += 1;
-            if i < bytes.len() && bytes[i] == b'=' {
-                i += 1;
-            }
-            out.push((start, i, Token::Operator));
-        } else {
-            // Whitespace and punctuation; a line break ends "after a number" for units.
-            if is_break(c) || !(c == b' ' || c == b'\t' || c == b')') {
-                after_number = c == b')' && after_number;
-            }
-            if c == b')' {
-                after_number = true;
-            }
-            i += source[i..].chars().next().map(char::len_utf8).unwrap_or(1);
-            continue;
-        }
-        after_number = false;
     }
     out
 }
