@@ -17,7 +17,10 @@ pub struct Label {
     pub message: String,
 }
 
-#[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize)]
+/// A diagnostic is also the error of a parse, so it is an error type: it displays as its code and
+/// message (the spans and labels are for a renderer to draw).
+#[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, thiserror::Error)]
+#[error("[{code}] {message}")]
 pub struct Diagnostic {
     /// A stable code such as `E0301`; documented once in the interpreter's code registry.
     pub code: &'static str,

@@ -5,7 +5,15 @@
 //! the last version that parsed is kept, so that completion and the outline keep working while a
 //! line is half typed. LSP types live only in this module.
 
-mod features;
+mod common;
+mod completion;
+mod definition;
+mod diagnostics;
+mod formatting;
+mod hover;
+mod references;
+mod semantic_tokens;
+mod symbols;
 mod text;
 
 use labflow_interpreter::loader::{DiskFileSystem, FileSystem};
@@ -17,18 +25,47 @@ use lsp_types::*;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
+/// Why the server stopped before the client said `exit`.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("the client broke the protocol: {0}")]
+    Protocol(#[from] lsp_server::ProtocolError),
+    #[error("the client went away before the server could answer")]
+    ClientGone,
+    #[error("the server's capabilities could not be written: {0}")]
+    Capabilities(#[from] serde_json::Error),
+    #[error("the connection's threads failed: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Why one request got an error response.
+#[derive(Debug, thiserror::Error)]
+enum RequestError {
+    #[error("labflow does not handle `{0}`")]
+    MethodNotFound(String),
+    #[error("invalid parameters: {0}")]
+    InvalidParams(serde_json::Error),
+    #[error("the answer could not be written: {0}")]
+    Internal(serde_json::Error),
+}
+
+impl RequestError {
+    fn code(&self) -> ErrorCode {
+        match self {
+            RequestError::MethodNotFound(_) => ErrorCode::MethodNotFound,
+            RequestError::InvalidParams(_) => ErrorCode::InvalidParams,
+            RequestError::Internal(_) => ErrorCode::InternalError,
+        }
+    }
+}
+
 /// Runs the server on stdin and stdout until the client says `exit`.
 pub fn run() -> i32 {
     let (connection, threads) = Connection::stdio();
-    let result = serve(connection);
-    let joined = threads.join();
-    match (result, joined) {
-        (Ok(()), Ok(())) => 0,
-        (Err(e), _) => {
-            crate::output::errln!("labflow lsp: {e}");
-            1
-        }
-        (_, Err(e)) => {
+    let result = serve(connection).and_then(|()| threads.join().map_err(ServeError::from));
+    match result {
+        Ok(()) => 0,
+        Err(e) => {
             crate::output::errln!("labflow lsp: {e}");
             1
         }
@@ -54,7 +91,7 @@ pub fn capabilities() -> ServerCapabilities {
         document_symbol_provider: Some(OneOf::Left(true)),
         document_formatting_provider: Some(OneOf::Left(true)),
         semantic_tokens_provider: Some(SemanticTokensServerCapabilities::SemanticTokensOptions(SemanticTokensOptions {
-            legend: features::legend(),
+            legend: semantic_tokens::legend(),
             full: Some(SemanticTokensFullOptions::Bool(true)),
             range: None,
             ..SemanticTokensOptions::default()
@@ -64,7 +101,7 @@ pub fn capabilities() -> ServerCapabilities {
 }
 
 /// Serves one client on a connection (stdio, or an in-memory pair in tests).
-pub fn serve(connection: Connection) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+pub fn serve(connection: Connection) -> Result<(), ServeError> {
     let capabilities = serde_json::to_value(capabilities())?;
     let _params = connection.initialize(capabilities)?;
     let mut server = Server::new();
@@ -75,11 +112,11 @@ pub fn serve(connection: Connection) -> Result<(), Box<dyn std::error::Error + S
                     return Ok(());
                 }
                 let response = server.request(request);
-                connection.sender.send(Message::Response(response))?;
+                connection.sender.send(Message::Response(response)).map_err(|_| ServeError::ClientGone)?;
             }
             Message::Notification(notification) => {
                 for out in server.notification(notification) {
-                    connection.sender.send(Message::Notification(out))?;
+                    connection.sender.send(Message::Notification(out)).map_err(|_| ServeError::ClientGone)?;
                 }
             }
             Message::Response(_) => {}
@@ -142,29 +179,29 @@ impl Server {
     fn request(&mut self, request: Request) -> Response {
         let id = request.id.clone();
         let result = match request.method.as_str() {
-            requests::HoverRequest::METHOD => self.handle::<requests::HoverRequest>(request, features::hover),
-            requests::GotoDefinition::METHOD => self.handle::<requests::GotoDefinition>(request, features::definition),
-            requests::References::METHOD => self.handle::<requests::References>(request, features::references),
-            requests::Completion::METHOD => self.handle::<requests::Completion>(request, features::completion),
-            requests::DocumentSymbolRequest::METHOD => self.handle::<requests::DocumentSymbolRequest>(request, features::symbols),
-            requests::Formatting::METHOD => self.handle::<requests::Formatting>(request, features::formatting),
+            requests::HoverRequest::METHOD => self.handle::<requests::HoverRequest>(request, hover::hover),
+            requests::GotoDefinition::METHOD => self.handle::<requests::GotoDefinition>(request, definition::definition),
+            requests::References::METHOD => self.handle::<requests::References>(request, references::references),
+            requests::Completion::METHOD => self.handle::<requests::Completion>(request, completion::completion),
+            requests::DocumentSymbolRequest::METHOD => self.handle::<requests::DocumentSymbolRequest>(request, symbols::symbols),
+            requests::Formatting::METHOD => self.handle::<requests::Formatting>(request, formatting::formatting),
             requests::SemanticTokensFullRequest::METHOD => {
-                self.handle::<requests::SemanticTokensFullRequest>(request, features::semantic_tokens)
+                self.handle::<requests::SemanticTokensFullRequest>(request, semantic_tokens::semantic_tokens)
             }
-            other => Err((ErrorCode::MethodNotFound, format!("labflow does not handle `{other}`"))),
+            other => Err(RequestError::MethodNotFound(other.to_string())),
         };
         match result {
             Ok(value) => Response::new_ok(id, value),
-            Err((code, message)) => Response::new_err(id, code as i32, message),
+            Err(error) => Response::new_err(id, error.code() as i32, error.to_string()),
         }
     }
 
-    fn handle<R>(&mut self, request: Request, f: fn(&Server, R::Params) -> R::Result) -> Result<serde_json::Value, (ErrorCode, String)>
+    fn handle<R>(&mut self, request: Request, f: fn(&Server, R::Params) -> R::Result) -> Result<serde_json::Value, RequestError>
     where
         R: requests::Request,
     {
-        let params: R::Params = serde_json::from_value(request.params).map_err(|e| (ErrorCode::InvalidParams, e.to_string()))?;
-        serde_json::to_value(f(self, params)).map_err(|e| (ErrorCode::InternalError, e.to_string()))
+        let params: R::Params = serde_json::from_value(request.params).map_err(RequestError::InvalidParams)?;
+        serde_json::to_value(f(self, params)).map_err(RequestError::Internal)
     }
 
     fn notification(&mut self, notification: Notification) -> Vec<Notification> {
@@ -263,7 +300,7 @@ impl Server {
             }
         };
         let doc = self.documents.get_mut(key)?;
-        let diagnostics = features::diagnostics(doc, &checked, self.stdlib_dir.as_deref());
+        let diagnostics = diagnostics::diagnostics(doc, &checked, self.stdlib_dir.as_deref());
         let parsed = checked.loaded.modules.first().is_some_and(|m| m.ast.is_some());
         if parsed {
             doc.last_good = None;

@@ -1,0 +1,16 @@
+//! Go to definition: from a name to the declaration it refers to, in this file, another or the
+//! standard library.
+
+use super::common::{analysis, location, reference_at, Lines};
+use super::Server;
+use lsp_types::{GotoDefinitionParams, GotoDefinitionResponse};
+
+pub fn definition(server: &Server, params: GotoDefinitionParams) -> Option<GotoDefinitionResponse> {
+    let doc = server.document(&params.text_document_position_params.text_document.uri)?;
+    let checked = analysis(doc)?;
+    let mut lines = Lines::new(checked);
+    let offset = lines.root_offset(params.text_document_position_params.position)?;
+    let reference = reference_at(checked, offset)?;
+    let location = location(&mut lines, reference.def_span, doc, server.stdlib_dir.as_deref())?;
+    Some(GotoDefinitionResponse::Scalar(location))
+}
