@@ -145,6 +145,7 @@ impl<'a> Lowering<'a> {
         // `for x in scan ...` (or `measure`) first puts the list into a hidden variable, in a
         // step of its own before the loop.
         let hidden_list = match &stmt.kind {
+            StmtKind::For { iter: Rhs::Expr(_), .. } => None,
             StmtKind::For { iter: Rhs::Scan(scan), .. } => {
                 let hidden = format!("scan@{}", scan.span.start);
                 let id = self.reserve_id();
@@ -165,7 +166,24 @@ impl<'a> Lowering<'a> {
                 out.push(step);
                 Some((hidden, origin))
             }
-            _ => None,
+            StmtKind::Let { .. }
+            | StmtKind::Goto { .. }
+            | StmtKind::Localize { .. }
+            | StmtKind::Pick { .. }
+            | StmtKind::Place { .. }
+            | StmtKind::Grip { .. }
+            | StmtKind::Release { .. }
+            | StmtKind::Move { .. }
+            | StmtKind::Repeat { .. }
+            | StmtKind::RepeatUntil { .. }
+            | StmtKind::If { .. }
+            | StmtKind::Wait { .. }
+            | StmtKind::WaitFor { .. }
+            | StmtKind::Log { .. }
+            | StmtKind::Assert { .. }
+            | StmtKind::Scan(_)
+            | StmtKind::Measure(_)
+            | StmtKind::Action { .. } => None,
         };
         let id = self.reserve_id();
         let retry = stmt.retry.as_ref().map(|r| self.expr(r));

@@ -381,7 +381,21 @@ impl StepKind {
                 }
                 bodies
             }
-            _ => Vec::new(),
+            StepKind::Let { .. }
+            | StepKind::Goto { .. }
+            | StepKind::Localize { .. }
+            | StepKind::Pick { .. }
+            | StepKind::Place { .. }
+            | StepKind::Grip { .. }
+            | StepKind::Release { .. }
+            | StepKind::Move { .. }
+            | StepKind::Action { .. }
+            | StepKind::Wait { .. }
+            | StepKind::WaitFor { .. }
+            | StepKind::Scan { .. }
+            | StepKind::Measure { .. }
+            | StepKind::Log { .. }
+            | StepKind::Assert { .. } => Vec::new(),
         }
     }
 

@@ -486,23 +486,19 @@ pub(super) fn zones_read(expr: &Expr, out: &mut Vec<(String, Span)>) {
     }
 }
 
-/// Whether a body scans the zone anywhere (including nested blocks).
+/// Whether a body scans the zone anywhere (nested blocks and recover blocks included), found by
+/// the syntax tree's one visitor, so a new statement kind's scans are found too.
 pub(super) fn body_scans(body: &Body, zone: &str) -> bool {
-    body.stmts.iter().any(|stmt| stmt_scans(stmt, zone))
-}
-
-pub(super) fn stmt_scans(stmt: &Stmt, zone: &str) -> bool {
-    let scans = |scan: &ast::Scan| matches!(&scan.zone.kind, ExprKind::Name(z) if z == zone);
-    let in_rhs = |rhs: &Rhs| matches!(rhs, Rhs::Scan(s) if scans(s));
-    let own = match &stmt.kind {
-        StmtKind::Scan(scan) => scans(scan),
-        StmtKind::Let { value, .. } => in_rhs(value),
-        StmtKind::For { iter, body, .. } => in_rhs(iter) || body_scans(body, zone),
-        StmtKind::Repeat { body, .. } | StmtKind::RepeatUntil { body, .. } => body_scans(body, zone),
-        StmtKind::If { branches, else_body } => {
-            branches.iter().any(|(_, b)| body_scans(b, zone)) || else_body.as_ref().is_some_and(|b| body_scans(b, zone))
+    struct Scans<'z> {
+        zone: &'z str,
+        found: bool,
+    }
+    impl labflow_grammar::visit::Visitor<'_> for Scans<'_> {
+        fn visit_scan(&mut self, scan: &ast::Scan) {
+            self.found |= matches!(&scan.zone.kind, ExprKind::Name(z) if z == self.zone);
         }
-        _ => false,
-    };
-    own || stmt.recover.as_ref().is_some_and(|b| body_scans(b, zone))
+    }
+    let mut scans = Scans { zone, found: false };
+    labflow_grammar::visit::Visitor::visit_body(&mut scans, body);
+    scans.found
 }
