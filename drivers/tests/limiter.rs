@@ -4,9 +4,10 @@
 use async_trait::async_trait;
 use labflow_drivers::error::{DriverError, LimitViolation};
 use labflow_drivers::limiter::{Limited, Limits};
+use labflow_drivers::pose::rotation_from_rpy;
 use labflow_drivers::traits::{Arm, Pose, TouchProbe};
-use labflow_drivers::units::{Millimetres as Mm, MillimetresPerSecond as MmPerS, Newtons};
-use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use labflow_drivers::units::{Degrees, Millimetres as Mm, MillimetresPerSecond as MmPerS, Newtons};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, Vector3};
 use std::sync::{Arc, Mutex};
 
 /// An arm that records every command it receives.
@@ -138,7 +139,7 @@ fn a_four_axis_arm_refuses_any_target_that_tilts_its_tool() {
     let at = |roll: f64, pitch: f64, yaw: f64| {
         Isometry3::from_parts(
             Translation3::new(300.0, 0.0, 100.0),
-            UnitQuaternion::from_euler_angles(roll.to_radians(), pitch.to_radians(), yaw.to_radians()),
+            rotation_from_rpy(Degrees::new(roll), Degrees::new(pitch), Degrees::new(yaw)),
         )
     };
     // Turning about the base's z axis is what a 4-axis arm does.

@@ -1,14 +1,18 @@
 //! The cell every part of labflow agrees on, with nothing that runs: the unit types every number
-//! that changes hands carries ([`units`]), the resolved cell ([`model`]), the localization math
-//! ([`geometry`]) and an arm's limits ([`limits`]). The checker builds on this crate alone; the
+//! that changes hands carries ([`units`]), the resolved cell ([`model`]), the one Euler convention
+//! and pose arithmetic ([`pose`]), the localization math ([`geometry`]) and an arm's limits
+//! ([`limits`]). The checker builds on this crate alone; the
 //! drivers, the simulator and the executor build on it too. No async, no threads, no clock, no I/O.
 
 pub mod geometry;
 pub mod limits;
 pub mod model;
+pub mod pose;
 pub mod units;
 
-/// A pose: the tool flange (or any frame) in a parent frame, millimetres.
+/// A pose: the tool flange (or any frame) in a parent frame, millimetres. This is the pose every
+/// computation uses; [`model::Pose`] is the same pose as the language writes it (roll, pitch, yaw
+/// in degrees, and its frame), converted by [`pose`].
 pub type Pose = nalgebra::Isometry3<f64>;
 
 /// The fiducial dictionaries a [`Vision`] may be asked for, by name: ArUco's and the AprilTag

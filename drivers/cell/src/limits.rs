@@ -115,17 +115,19 @@ pub enum LimitViolation {
 /// tilt), a target tilted by more is the protocol's mistake and refused.
 pub const LEVELLED_TILT: Degrees = Degrees::new(1.0);
 
-/// The same position, turned about z only: the heading of the pose's x axis (or, for a pose
-/// whose x axis points straight up or down, of its y axis), with no roll or pitch.
+/// The same position, turned about z only: yaw the heading of the pose's x axis (or, for a pose
+/// whose x axis points straight up or down, the heading of its y axis less 90°), with no roll or
+/// pitch.
 pub fn level(pose: &Pose) -> Pose {
     let x = pose.rotation * Vector3::x();
     let heading = if x.xy().norm() > 1e-9 {
-        x.y.atan2(x.x)
+        x.y.atan2(x.x).to_degrees()
     } else {
         let y = pose.rotation * Vector3::y();
-        y.y.atan2(y.x) - std::f64::consts::FRAC_PI_2
+        y.y.atan2(y.x).to_degrees() - 90.0
     };
-    Pose::from_parts(pose.translation, nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, heading))
+    let zero = Degrees::new(0.0);
+    Pose::from_parts(pose.translation, crate::pose::rotation_from_rpy(zero, zero, Degrees::new(heading)))
 }
 
 /// How far a pose's tool axis is tilted from the base's z axis: zero for a pose that only turns
@@ -133,4 +135,43 @@ pub fn level(pose: &Pose) -> Pose {
 pub fn tilt(pose: &Pose) -> Degrees {
     let z = pose.rotation * Vector3::z();
     Degrees::new(z.z.clamp(-1.0, 1.0).acos().to_degrees())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pose::{isometry_from_xyz_rpy, rpy_of};
+
+    fn at(roll: f64, pitch: f64, yaw: f64) -> Pose {
+        let mm = Millimetres::new;
+        isometry_from_xyz_rpy(mm(300.0), mm(20.0), mm(100.0), Degrees::new(roll), Degrees::new(pitch), Degrees::new(yaw))
+    }
+
+    #[test]
+    fn levelling_keeps_the_position_and_the_heading_and_drops_the_tilt() {
+        // Rolled 0.5° and pitched −0.3°, yawed 30°: the tool's x axis still heads at 30° (a roll
+        // leaves x alone and a pitch only lifts it), so the level pose is yaw 30° alone.
+        let levelled = level(&at(0.5, -0.3, 30.0));
+        assert_eq!(levelled.translation, at(0.0, 0.0, 0.0).translation);
+        assert!(levelled.rotation.angle_to(&at(0.0, 0.0, 30.0).rotation) < 1e-12);
+        assert!(tilt(&levelled) < LEVEL_TOLERANCE);
+    }
+
+    #[test]
+    fn a_tool_whose_x_axis_is_vertical_is_levelled_by_its_y_axis() {
+        // Pitch 90°, roll 30°: R's columns are x = (0, 0, −1), y = (sin 30°, cos 30°, 0) (worked out
+        // from Ry(90°)·Rx(30°)). The y axis heads at 60°, so the level pose is yaw 60° − 90° = −30°.
+        let levelled = level(&at(30.0, 90.0, 0.0));
+        let (roll, pitch, yaw) = rpy_of(&levelled.rotation);
+        assert!(roll.get().abs() < 1e-9 && pitch.get().abs() < 1e-9, "{roll} {pitch}");
+        assert!((yaw.get() + 30.0).abs() < 1e-9, "{yaw}");
+    }
+
+    #[test]
+    fn tilt_is_the_angle_of_the_tool_axis_from_vertical() {
+        // Roll about x and pitch about y each tilt z by their own angle; yaw does not.
+        assert!((tilt(&at(12.0, 0.0, 75.0)).get() - 12.0).abs() < 1e-9);
+        assert!((tilt(&at(0.0, -40.0, -10.0)).get() - 40.0).abs() < 1e-9);
+        assert!((tilt(&at(180.0, 0.0, 0.0)).get() - 180.0).abs() < 1e-9);
+    }
 }

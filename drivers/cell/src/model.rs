@@ -42,8 +42,10 @@ impl fmt::Display for Frame {
     }
 }
 
-/// A pose: position in millimetres, orientation as roll, pitch, yaw in degrees, applied as
-/// R = Rz(yaw)·Ry(pitch)·Rx(roll) (rotations about the fixed x, y, z axes in that order).
+/// A pose as the language writes it: position in millimetres, orientation as roll, pitch, yaw in
+/// degrees (R = Rz(yaw)·Ry(pitch)·Rx(roll), about the fixed x, y, z axes in that order: the
+/// convention of [`crate::pose`]), and the frame it is in. Computations use its
+/// [`isometry`](Pose::isometry), a [`crate::Pose`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Pose {
     pub x: f64,
@@ -60,15 +62,24 @@ impl Pose {
         Pose { x: 0.0, y: 0.0, z: 0.0, roll: 0.0, pitch: 0.0, yaw: 0.0, frame }
     }
 
-    pub fn isometry(&self) -> nalgebra::Isometry3<f64> {
-        let rotation = nalgebra::UnitQuaternion::from_euler_angles(self.roll.to_radians(), self.pitch.to_radians(), self.yaw.to_radians());
-        nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(self.x, self.y, self.z), rotation)
+    /// The pose in its frame, by [`crate::pose::isometry_from_xyz_rpy`].
+    pub fn isometry(&self) -> crate::Pose {
+        crate::pose::isometry_from_xyz_rpy(
+            Millimetres::new(self.x),
+            Millimetres::new(self.y),
+            Millimetres::new(self.z),
+            Degrees::new(self.roll),
+            Degrees::new(self.pitch),
+            Degrees::new(self.yaw),
+        )
     }
 
-    pub fn from_isometry(iso: &nalgebra::Isometry3<f64>, frame: Frame) -> Pose {
-        let (roll, pitch, yaw) = iso.rotation.euler_angles();
+    /// The pose of an isometry in `frame`, its angles by [`crate::pose::rpy_of`] (yaw 0 at
+    /// gimbal lock).
+    pub fn from_isometry(iso: &crate::Pose, frame: Frame) -> Pose {
+        let (roll, pitch, yaw) = crate::pose::rpy_of(&iso.rotation);
         let t = iso.translation.vector;
-        Pose { x: t.x, y: t.y, z: t.z, roll: roll.to_degrees(), pitch: pitch.to_degrees(), yaw: yaw.to_degrees(), frame }
+        Pose { x: t.x, y: t.y, z: t.z, roll: roll.get(), pitch: pitch.get(), yaw: yaw.get(), frame }
     }
 
     pub fn position(&self) -> nalgebra::Point3<f64> {

@@ -5,6 +5,8 @@ use labflow_cell::geometry::{
     average_poses, filtered_mean, fine_pose_least_squares, fine_pose_six_point, handover_in_world, ideal_touches, iqr_inliers, pose_error,
     predict_handover_error, quartiles, FinePose, GeometryError, TouchLayout, Touches,
 };
+use labflow_cell::pose::{rotation_from_rpy, rpy_of};
+use labflow_cell::units::Degrees;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -65,7 +67,7 @@ fn handover() -> Isometry3<f64> {
 fn pose(translation: Vector3<f64>, roll_deg: f64, pitch_deg: f64, yaw_deg: f64) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::from(translation),
-        UnitQuaternion::from_euler_angles(roll_deg.to_radians(), pitch_deg.to_radians(), yaw_deg.to_radians()),
+        rotation_from_rpy(Degrees::new(roll_deg), Degrees::new(pitch_deg), Degrees::new(yaw_deg)),
     )
 }
 
@@ -362,14 +364,14 @@ fn averaging_is_rotation_aware() {
     // angles as numbers would give 0°, the opposite direction.
     let a = pose(Vector3::zeros(), 0.0, 0.0, 179.0);
     let b = pose(Vector3::zeros(), 0.0, 0.0, -179.0);
-    let naive_yaw = (a.rotation.euler_angles().2 + b.rotation.euler_angles().2) / 2.0;
-    assert!(naive_yaw.abs() < 1e-12);
+    let naive_yaw = (rpy_of(&a.rotation).2.get() + rpy_of(&b.rotation).2.get()) / 2.0;
+    assert!(naive_yaw.abs() < 1e-9);
     let mean = average_poses(&[a, b]).unwrap();
     let half_turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
-    assert!(mean.rotation.angle_to(&half_turn) < 1e-12, "{:?}", mean.rotation.euler_angles());
+    assert!(mean.rotation.angle_to(&half_turn) < 1e-12, "{:?}", rpy_of(&mean.rotation));
 
     // q and −q are one rotation; the mean must not cancel them.
-    let q = UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3);
+    let q = rotation_from_rpy(Degrees::new(6.0), Degrees::new(11.0), Degrees::new(17.0));
     let negated = UnitQuaternion::new_unchecked(-q.into_inner());
     let mean =
         average_poses(&[Isometry3::from_parts(Translation3::identity(), q), Isometry3::from_parts(Translation3::identity(), negated)])

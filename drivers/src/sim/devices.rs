@@ -456,7 +456,7 @@ impl Vision for SimVision {
             if !(0.0..IMAGE_WIDTH).contains(&centre.x) || !(0.0..IMAGE_HEIGHT).contains(&centre.y) {
                 continue;
             }
-            let (s, c) = part.angle.sin_cos();
+            let (s, c) = part.angle.get().to_radians().sin_cos();
             let mut corners = [Point2::origin(); 4];
             for (i, (dx, dy)) in [(-half, -half), (half, -half), (half, half), (-half, half)].iter().enumerate() {
                 let noise = (world.normal(sigma), world.normal(sigma));

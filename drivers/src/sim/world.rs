@@ -5,9 +5,10 @@ use super::config::{FaultKind, FaultWhen, SimConfig};
 use super::monitor::{transition, Operation, Phase, Violation};
 use crate::geometry::touch::TouchLayout;
 use crate::model::{Frame, Lab, Station};
+use crate::pose::rotation_from_rpy;
 use crate::traits::Intent;
 use crate::units::{Degrees, Millimetres};
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -33,6 +34,9 @@ pub struct Pick {
     pub error: Millimetres,
     pub held: bool,
 }
+
+const ZERO: Degrees = Degrees::new(0.0);
+const HALF_TURN: Degrees = Degrees::new(180.0);
 
 /// The side of a QR sticker.
 pub const QR_STICKER: Millimetres = Millimetres::new(20.0);
@@ -108,8 +112,8 @@ pub struct Part {
     pub label: String,
     pub x: f64,
     pub y: f64,
-    /// Rotation of the sticker in the image, rad.
-    pub angle: f64,
+    /// Rotation of the sticker about the zone's z axis (its yaw).
+    pub angle: Degrees,
 }
 
 pub struct World {
@@ -251,11 +255,8 @@ impl World {
     /// A small random rigid motion: ±mm per axis, ±deg about each axis.
     pub fn jitter(&mut self, mm: f64, deg: f64) -> Isometry3<f64> {
         let t = Vector3::new(self.uniform(mm), self.uniform(mm), self.uniform(mm));
-        let r = UnitQuaternion::from_euler_angles(
-            self.uniform(deg).to_radians(),
-            self.uniform(deg).to_radians(),
-            self.uniform(deg).to_radians(),
-        );
+        // Roll, pitch and yaw are drawn in that order (arguments are evaluated left to right).
+        let r = rotation_from_rpy(Degrees::new(self.uniform(deg)), Degrees::new(self.uniform(deg)), Degrees::new(self.uniform(deg)));
         Isometry3::from_parts(Translation3::from(t), r)
     }
 
@@ -283,9 +284,8 @@ impl World {
         if let Some(scanner) = self.lab.scanners.iter().find(|s| s.camera == camera) {
             let target = self.targets.get(self.scanner_at?)?;
             let camera_from_tip = scanner.tip.as_ref().map(|t| t.isometry()).unwrap_or_else(Isometry3::identity);
-            // The person holds the scanner tip on the target, camera looking down.
-            let world_from_tip =
-                Isometry3::from_parts(Translation3::from(target.coords), UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0));
+            // The person holds the scanner tip on the target, camera looking down (rolled half a turn).
+            let world_from_tip = Isometry3::from_parts(Translation3::from(target.coords), rotation_from_rpy(HALF_TURN, ZERO, ZERO));
             return Some(world_from_tip * camera_from_tip.inverse());
         }
         if let (Some(on), Some(mount)) = (&model.on, &model.mount) {
@@ -335,10 +335,8 @@ impl World {
             let Some(world_from_zone) = self.world_from_frame(&zone.frame) else { continue };
             for part in self.parts.get(&zone.name).into_iter().flatten() {
                 // Face up on the part's top, where the vacuum cup picks it, turned by its angle.
-                let zone_from_sticker = Isometry3::from_parts(
-                    Translation3::new(part.x, part.y, zone.pick_z.get()),
-                    UnitQuaternion::from_euler_angles(0.0, 0.0, part.angle),
-                );
+                let zone_from_sticker =
+                    Isometry3::from_parts(Translation3::new(part.x, part.y, zone.pick_z.get()), rotation_from_rpy(ZERO, ZERO, part.angle));
                 out.push(Sticker {
                     kind: StickerKind::Qr { text: part.label.clone(), size: QR_STICKER },
                     camera_from_sticker: camera_from_world * world_from_zone * zone_from_sticker,
@@ -495,7 +493,7 @@ impl World {
                 if self.config.qr_unknown > 0.0 && self.rng.random::<f64>() < self.config.qr_unknown {
                     label = format!("unknown-{}", parts.len() + 1);
                 }
-                let angle = self.uniform(std::f64::consts::PI);
+                let angle = Degrees::new(self.uniform(180.0));
                 parts.push(Part { label, x, y, angle });
             }
             self.parts.insert(zone, parts);
@@ -554,7 +552,7 @@ impl World {
 fn planar(rng: &mut ChaCha8Rng, mm: f64, deg: f64) -> Isometry3<f64> {
     let mut u = |h: f64| if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
     let (x, y, yaw) = (u(mm), u(mm), u(deg));
-    Isometry3::from_parts(Translation3::new(x, y, 0.0), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw.to_radians()))
+    Isometry3::from_parts(Translation3::new(x, y, 0.0), rotation_from_rpy(ZERO, ZERO, Degrees::new(yaw)))
 }
 
 pub fn inst_from_marker(station: &Station) -> Isometry3<f64> {

@@ -6,6 +6,8 @@
 //! `labflow-bench` folder in the OS temp dir.
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use labflow_drivers::pose::rotation_from_rpy;
+use labflow_drivers::units::Degrees;
 use labflow_vision::opencv::core::{Mat, Vector};
 use labflow_vision::qr::QrOptions;
 use labflow_vision::render::{ItemKind, RenderOptions, Renderer, Scene, SceneItem};
@@ -33,7 +35,7 @@ fn camera() -> CameraModel {
 
 fn facing(x: f64, y: f64, z: f64, roll: f64, pitch: f64, yaw: f64) -> Isometry3<f64> {
     let face = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-    let tilt = UnitQuaternion::from_euler_angles(roll.to_radians(), pitch.to_radians(), yaw.to_radians());
+    let tilt = rotation_from_rpy(Degrees::new(roll), Degrees::new(pitch), Degrees::new(yaw));
     Isometry3::from_parts(Translation3::new(x, y, z), face * tilt)
 }
 

@@ -2,21 +2,27 @@
 
 mod common;
 
+use labflow_drivers::pose::rotation_from_rpy;
+use labflow_drivers::units::Degrees;
 use labflow_vision::handeye::{calibrate_eye_in_hand, hand_eye_residuals, HandEyeMethod, HandEyeSample};
 use labflow_vision::VisionError;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+fn deg(angle: f64) -> Degrees {
+    Degrees::new(angle)
+}
+
 /// The camera 60 mm in front of the flange and 35 mm off its axis, looking along the tool's z
 /// axis with a small mounting error.
 fn tool_from_camera() -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(35.0, -12.0, 60.0), UnitQuaternion::from_euler_angles(0.03, -0.02, 1.6))
+    Isometry3::from_parts(Translation3::new(35.0, -12.0, 60.0), rotation_from_rpy(deg(1.7), deg(-1.1), deg(91.7)))
 }
 
 /// A marker on the table in front of the robot.
 fn base_from_marker() -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(450.0, 80.0, 5.0), UnitQuaternion::from_euler_angles(0.0, 0.0, 0.4))
+    Isometry3::from_parts(Translation3::new(450.0, 80.0, 5.0), rotation_from_rpy(deg(0.0), deg(0.0), deg(23.0)))
 }
 
 /// Tool poses above the marker looking down at it from varied angles, and what the camera sees
@@ -26,10 +32,10 @@ fn samples(count: usize, seed: u64) -> Vec<HandEyeSample> {
     let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
     (0..count)
         .map(|_| {
-            let tilt = UnitQuaternion::from_euler_angles(
-                rng.random_range(-0.5..0.5),
-                rng.random_range(-0.5..0.5),
-                rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            let tilt = rotation_from_rpy(
+                deg(rng.random_range(-28.0..28.0)),
+                deg(rng.random_range(-28.0..28.0)),
+                deg(rng.random_range(-180.0..180.0)),
             );
             let position = Vector3::new(rng.random_range(350.0..550.0), rng.random_range(-20.0..180.0), rng.random_range(300.0..450.0));
             let base_from_tool = Isometry3::from_parts(Translation3::from(position), down * tilt);

@@ -87,10 +87,10 @@ fn the_pipeline_reports_undistorted_corners_and_their_centroid() {
         let centre = camera.project_undistorted(&(pose * Point3::origin())).unwrap();
         let crossing = labflow_vision::qr::quad_centre(&d.corners).unwrap();
         assert!((crossing - centre).norm() < 0.75, "`{text}`: diagonals cross {} px from the centre", (crossing - centre).norm());
-        let (roll, pitch, _) = (nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::PI).inverse()
-            * pose.rotation)
-            .euler_angles();
-        if roll.abs() < 1e-9 && pitch.abs() < 1e-9 {
+        let (roll, pitch, _) = labflow_drivers::pose::rpy_of(
+            &(nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::PI).inverse() * pose.rotation),
+        );
+        if roll.get().abs() < 1e-9 && pitch.get().abs() < 1e-9 {
             assert!((d.centroid - centre).norm() < 1.0, "`{text}`: centroid {} px from the centre", (d.centroid - centre).norm());
             face_on += 1;
         }

@@ -3,7 +3,9 @@
 
 mod common;
 
+use labflow_drivers::pose::rotation_from_rpy;
 use labflow_drivers::traits::QrDetection;
+use labflow_drivers::units::Degrees;
 use labflow_vision::qr::QrOptions;
 use labflow_vision::render::{ItemKind, RenderOptions, Renderer, Scene, SceneItem};
 use labflow_vision::sorting::{parse_point_pairs_csv, read_point_pairs_csv, FitSummary};
@@ -213,7 +215,7 @@ fn stickers_on_a_rendered_table_map_to_their_table_positions() {
     let base_from_camera = Isometry3::from_parts(
         Translation3::new(250.0, -30.0, 400.0),
         UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
-            * UnitQuaternion::from_euler_angles(2f64.to_radians(), -1f64.to_radians(), 0.0),
+            * rotation_from_rpy(Degrees::new(2.0), Degrees::new(-1.0), Degrees::new(0.0)),
     );
     let camera_from_base = base_from_camera.inverse();
     let positions: Vec<(f64, f64, f64)> = vec![
@@ -234,7 +236,7 @@ fn stickers_on_a_rendered_table_map_to_their_table_positions() {
             camera_from_item: camera_from_base
                 * Isometry3::from_parts(
                     Translation3::new(x, y, 0.0),
-                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw.to_radians()),
+                    rotation_from_rpy(Degrees::new(0.0), Degrees::new(0.0), Degrees::new(yaw)),
                 ),
             kind: ItemKind::Qr { text: format!("item-{i}"), size_mm: 30.0 },
         })

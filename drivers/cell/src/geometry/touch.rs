@@ -532,6 +532,7 @@ fn assemble(layout: &TouchLayout, touches: &Touches, tip_radius: f64, corner: Po
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::units::Degrees;
 
     /// The example layout of DESIGN.md (3 + 2 + 1 points), for the geometry's unit tests.
     pub(crate) fn example() -> TouchLayout {
@@ -556,7 +557,7 @@ pub(crate) mod tests {
 
     #[test]
     fn kabsch_recovers_a_rotation_and_never_returns_a_mirror() {
-        let truth = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1);
+        let truth = crate::pose::rotation_from_rpy(Degrees::new(17.0), Degrees::new(-11.0), Degrees::new(63.0));
         let nominal = [Vector3::x_axis(), Vector3::y_axis(), Vector3::z_axis()];
         let measured = nominal.map(|n| truth * n);
         let r = kabsch(&measured, &nominal).unwrap();

@@ -2,6 +2,8 @@
 
 #![allow(dead_code)]
 
+use labflow_drivers::pose::rotation_from_rpy;
+use labflow_drivers::units::Degrees;
 use labflow_vision::CameraModel;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
@@ -28,7 +30,7 @@ pub fn camera() -> CameraModel {
 pub fn facing(x: f64, y: f64, z: f64, roll: f64, pitch: f64, yaw: f64) -> Isometry3<f64> {
     // Facing the camera: the item's z axis points back at it, its y axis up in the image.
     let face = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-    let tilt = UnitQuaternion::from_euler_angles(roll.to_radians(), pitch.to_radians(), yaw.to_radians());
+    let tilt = rotation_from_rpy(Degrees::new(roll), Degrees::new(pitch), Degrees::new(yaw));
     Isometry3::from_parts(Translation3::new(x, y, z), face * tilt)
 }
 
