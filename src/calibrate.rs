@@ -1,6 +1,8 @@
 //! `labflow calibrate camera | homography | hand-eye`: the calibrations a cell needs, from the
 //! data an operator collects, written to the files the lab declaration names.
 
+use labflow_drivers::pose::rotation_from_rpy;
+use labflow_drivers::units::Degrees;
 use labflow_vision::calibrate::{calibrate_files, CalibrationOptions, ChessboardSpec};
 use labflow_vision::handeye::{calibrate_eye_in_hand, HandEyeMethod, HandEyeSample};
 use labflow_vision::sorting::read_point_pairs_csv;
@@ -10,32 +12,77 @@ use serde::Deserialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-/// Why a calibration produced nothing: the input could not be read (exit 2) or did not
-/// determine a result (exit 1).
+/// Why a calibration produced nothing.
+#[derive(Debug)]
 pub enum Failure {
-    Input(String),
-    Calibration(String),
+    /// The input could not be read, or is not what the command takes (exit 2).
+    Input(InputError),
+    /// The input did not determine a result (exit 1).
+    Calibration(VisionError),
+}
+
+/// What is wrong with a calibration's input: its arguments, or the files it reads and writes.
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    #[error("--board takes COLSxROWS inner corners, e.g. 9x6, not `{0}`")]
+    BoardSyntax(String),
+    #[error("--board needs 3 to 200 inner corners each way, not `{0}`")]
+    BoardSize(String),
+    #[error("unknown hand-eye method `{0}`; use tsai, park, horaud, andreff or daniilidis")]
+    UnknownMethod(String),
+    #[error("cannot read {}: {source}", path.display())]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("cannot write {}: {source}", path.display())]
+    Write { path: PathBuf, source: std::io::Error },
+    /// A samples file that is not the JSON the command takes.
+    #[error("{}: {source}", path.display())]
+    Json { path: PathBuf, source: serde_json::Error },
+    /// A pose of a sample (counted from 1) that cannot be a pose: `part` is `tool` or `marker`.
+    #[error("sample {sample} {part}: {problem}")]
+    Pose { sample: usize, part: &'static str, problem: PoseProblem },
+    /// A file the vision crate could not read (an image, a point-pair file).
+    #[error(transparent)]
+    Vision(VisionError),
+}
+
+/// Why a pose in a samples file is refused.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PoseProblem {
+    /// A tool or a marker 100 m away is a typo (or metres where millimetres belong).
+    #[error("a coordinate beyond 100,000 mm (x, y and z are millimetres)")]
+    TooFar,
+    #[error("give roll/pitch/yaw or qw/qx/qy/qz, not both")]
+    TwoRotations,
+    #[error("a quaternion needs all of qw, qx, qy, qz")]
+    PartialQuaternion,
+    #[error("the quaternion's norm is {norm:.6}, not 1")]
+    NotUnit { norm: f64 },
 }
 
 impl From<VisionError> for Failure {
     fn from(error: VisionError) -> Failure {
         match error {
             VisionError::Io { .. } | VisionError::Parse { .. } | VisionError::BadImage(..) | VisionError::EmptyImage => {
-                Failure::Input(error.to_string())
+                Failure::Input(InputError::Vision(error))
             }
-            other => Failure::Calibration(other.to_string()),
+            other => Failure::Calibration(other),
         }
     }
 }
 
+impl From<InputError> for Failure {
+    fn from(error: InputError) -> Failure {
+        Failure::Input(error)
+    }
+}
+
 /// `9x6` (inner corners across and down).
-pub fn parse_board(text: &str) -> Result<(u32, u32), String> {
-    let (a, b) =
-        text.split_once(['x', 'X', '×']).ok_or_else(|| format!("--board takes COLSxROWS inner corners, e.g. 9x6, not `{text}`"))?;
+pub fn parse_board(text: &str) -> Result<(u32, u32), InputError> {
+    let (a, b) = text.split_once(['x', 'X', '×']).ok_or_else(|| InputError::BoardSyntax(text.to_string()))?;
     match (a.trim().parse::<u32>(), b.trim().parse::<u32>()) {
         (Ok(c), Ok(r)) if (3..=200).contains(&c) && (3..=200).contains(&r) => Ok((c, r)),
-        (Ok(_), Ok(_)) => Err(format!("--board needs 3 to 200 inner corners each way, not `{text}`")),
-        _ => Err(format!("--board takes COLSxROWS inner corners, e.g. 9x6, not `{text}`")),
+        (Ok(_), Ok(_)) => Err(InputError::BoardSize(text.to_string())),
+        _ => Err(InputError::BoardSyntax(text.to_string())),
     }
 }
 
@@ -90,8 +137,9 @@ pub fn homography(pairs_file: &Path, output: &Path) -> Result<String, Failure> {
     Ok(out)
 }
 
-/// A pose in a samples file: mm, and either roll/pitch/yaw in degrees (R = Rz·Ry·Rx, as in the
-/// language) or a unit quaternion.
+/// A pose in a samples file: mm, and either roll/pitch/yaw in degrees (R = Rz·Ry·Rx, the
+/// convention of `labflow_cell::pose`, as in the language) or a unit quaternion. It is this file's
+/// format only: it becomes an isometry as soon as it is read.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct PoseJson {
@@ -108,27 +156,26 @@ struct PoseJson {
 }
 
 impl PoseJson {
-    fn isometry(&self, what: &str) -> Result<Isometry3<f64>, String> {
-        // A tool or a marker 100 m away is a typo (or metres where millimetres belong).
+    fn isometry(&self) -> Result<Isometry3<f64>, PoseProblem> {
         if [self.x, self.y, self.z].iter().any(|v| v.abs() > 100_000.0) {
-            return Err(format!("{what}: a coordinate beyond 100,000 mm (x, y and z are millimetres)"));
+            return Err(PoseProblem::TooFar);
         }
         let translation = Translation3::new(self.x, self.y, self.z);
         let euler = [self.roll, self.pitch, self.yaw];
         let quaternion = [self.qw, self.qx, self.qy, self.qz];
         let rotation = match (euler.iter().any(Option::is_some), quaternion.iter().any(Option::is_some)) {
-            (true, true) => return Err(format!("{what}: give roll/pitch/yaw or qw/qx/qy/qz, not both")),
+            (true, true) => return Err(PoseProblem::TwoRotations),
             (_, false) => {
-                let [r, p, y] = euler.map(|a| a.unwrap_or(0.0).to_radians());
-                UnitQuaternion::from_euler_angles(r, p, y)
+                let [roll, pitch, yaw] = euler.map(|a| Degrees::new(a.unwrap_or(0.0)));
+                rotation_from_rpy(roll, pitch, yaw)
             }
             (false, true) => {
                 let [Some(w), Some(x), Some(y), Some(z)] = quaternion else {
-                    return Err(format!("{what}: a quaternion needs all of qw, qx, qy, qz"));
+                    return Err(PoseProblem::PartialQuaternion);
                 };
                 let q = Quaternion::new(w, x, y, z);
                 if (q.norm() - 1.0).abs() > 1e-3 {
-                    return Err(format!("{what}: the quaternion's norm is {:.6}, not 1", q.norm()));
+                    return Err(PoseProblem::NotUnit { norm: q.norm() });
                 }
                 UnitQuaternion::from_quaternion(q)
             }
@@ -153,28 +200,31 @@ enum SamplesJson {
     Object { samples: Vec<SampleJson> },
 }
 
-pub fn parse_method(text: &str) -> Result<HandEyeMethod, String> {
+pub fn parse_method(text: &str) -> Result<HandEyeMethod, InputError> {
     Ok(match text.to_ascii_lowercase().as_str() {
         "tsai" => HandEyeMethod::Tsai,
         "park" => HandEyeMethod::Park,
         "horaud" => HandEyeMethod::Horaud,
         "andreff" => HandEyeMethod::Andreff,
         "daniilidis" => HandEyeMethod::Daniilidis,
-        other => return Err(format!("unknown hand-eye method `{other}`; use tsai, park, horaud, andreff or daniilidis")),
+        other => return Err(InputError::UnknownMethod(other.to_string())),
     })
 }
 
 /// The eye-in-hand transform from robot poses and marker observations (AX = XB).
 pub fn hand_eye(samples_file: &Path, method: HandEyeMethod, arm: &str, output: Option<&Path>) -> Result<String, Failure> {
-    let text = std::fs::read_to_string(samples_file).map_err(|e| Failure::Input(format!("cannot read {}: {e}", samples_file.display())))?;
-    let parsed: SamplesJson = serde_json::from_str(&text).map_err(|e| Failure::Input(format!("{}: {e}", samples_file.display())))?;
+    let text = std::fs::read_to_string(samples_file).map_err(|source| InputError::Read { path: samples_file.to_path_buf(), source })?;
+    let parsed: SamplesJson =
+        serde_json::from_str(&text).map_err(|source| InputError::Json { path: samples_file.to_path_buf(), source })?;
     let list = match parsed {
         SamplesJson::List(list) | SamplesJson::Object { samples: list } => list,
     };
     let mut samples = Vec::with_capacity(list.len());
     for (i, s) in list.iter().enumerate() {
-        let base_from_tool = s.tool.isometry(&format!("sample {} tool", i + 1)).map_err(Failure::Input)?;
-        let camera_from_marker = s.marker.isometry(&format!("sample {} marker", i + 1)).map_err(Failure::Input)?;
+        let pose =
+            |pose: &PoseJson, part: &'static str| pose.isometry().map_err(|problem| InputError::Pose { sample: i + 1, part, problem });
+        let base_from_tool = pose(&s.tool, "tool")?;
+        let camera_from_marker = pose(&s.marker, "marker")?;
         samples.push(HandEyeSample { base_from_tool, camera_from_marker });
     }
     let result = calibrate_eye_in_hand(&samples, method)?;
@@ -205,8 +255,50 @@ pub fn hand_eye(samples_file: &Path, method: HandEyeMethod, arm: &str, output: O
             "residuals": result.residuals.iter().map(|r| serde_json::json!({ "translation_mm": r.translation_mm, "rotation_deg": r.rotation_deg })).collect::<Vec<_>>(),
         });
         let text = serde_json::to_string_pretty(&json).unwrap_or_default();
-        std::fs::write(path, text + "\n").map_err(|e| Failure::Input(format!("cannot write {}: {e}", path.display())))?;
+        std::fs::write(path, text + "\n").map_err(|source| InputError::Write { path: path.to_path_buf(), source })?;
         let _ = writeln!(out, "wrote {}", path.display());
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pose_json(text: &str) -> PoseJson {
+        serde_json::from_str(text).unwrap_or_else(|e| panic!("{text}: {e}"))
+    }
+
+    #[test]
+    fn bad_arguments_are_typed_and_say_what_to_write() {
+        assert_eq!(parse_board("9x6").ok(), Some((9, 6)));
+        assert!(matches!(parse_board("nine"), Err(InputError::BoardSyntax(t)) if t == "nine"));
+        let Err(error) = parse_board("2x2") else { panic!("a 2 × 2 board is too small") };
+        assert_eq!(error.to_string(), "--board needs 3 to 200 inner corners each way, not `2x2`");
+        let Err(error) = parse_method("zhang") else { panic!("there is no such method") };
+        assert_eq!(error.to_string(), "unknown hand-eye method `zhang`; use tsai, park, horaud, andreff or daniilidis");
+    }
+
+    #[test]
+    fn a_sample_pose_in_degrees_is_the_convention_of_the_language() {
+        // Yaw 90°: the pose's x axis along the parent's y.
+        let pose = pose_json(r#"{"x": 1, "y": 2, "z": 3, "yaw": 90}"#).isometry().unwrap_or_else(|e| panic!("{e}"));
+        assert!((pose.rotation * nalgebra::Vector3::x() - nalgebra::Vector3::y()).norm() < 1e-15);
+        assert_eq!(pose.translation.vector, nalgebra::Vector3::new(1.0, 2.0, 3.0));
+        // The same rotation as a quaternion, (cos 45°, 0, 0, sin 45°).
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let q = pose_json(&format!(r#"{{"x": 1, "y": 2, "z": 3, "qw": {h}, "qz": {h}, "qx": 0, "qy": 0}}"#)).isometry();
+        assert!(q.is_ok_and(|q| q.rotation.angle_to(&pose.rotation) < 1e-15));
+    }
+
+    #[test]
+    fn a_sample_pose_that_cannot_be_one_is_a_typed_problem() {
+        let problem = |text: &str| pose_json(text).isometry().err();
+        assert_eq!(problem(r#"{"x": 2e5, "y": 0, "z": 0}"#), Some(PoseProblem::TooFar));
+        assert_eq!(problem(r#"{"x": 0, "y": 0, "z": 0, "roll": 1, "qw": 1}"#), Some(PoseProblem::TwoRotations));
+        assert_eq!(problem(r#"{"x": 0, "y": 0, "z": 0, "qw": 1, "qx": 0}"#), Some(PoseProblem::PartialQuaternion));
+        assert_eq!(problem(r#"{"x": 0, "y": 0, "z": 0, "qw": 2, "qx": 0, "qy": 0, "qz": 0}"#), Some(PoseProblem::NotUnit { norm: 2.0 }));
+        let error = InputError::Pose { sample: 3, part: "marker", problem: PoseProblem::NotUnit { norm: 2.0 } };
+        assert_eq!(error.to_string(), "sample 3 marker: the quaternion's norm is 2.000000, not 1");
+    }
 }

@@ -17,21 +17,40 @@ use labflow_drivers::sim::{FaultKind, SimLab, StickerKind};
 use labflow_drivers::traits::{MarkerDetection, QrDetection, Vision};
 use labflow_runtime::dryrun::SimCustomizer;
 use labflow_vision::sorting::PointPair;
+use labflow_vision::VisionError;
 use labflow_vision::{CameraModel, Homography, ItemKind, RenderOptions, RenderedVision, Scene, SceneItem, SceneSource};
 use nalgebra::{Matrix3, Point3};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
+
+/// Why rendered vision cannot be set up for a lab: a camera's model or a zone's homography.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum RenderedVisionError {
+    /// The camera's calibration file exists but cannot be read as one.
+    #[error("camera `{camera}`: {}: {source}", path.display())]
+    Calibration { camera: String, path: PathBuf, source: VisionError },
+    /// The default model for the camera's resolution is not a valid camera.
+    #[error("camera `{camera}`: {source}")]
+    Camera { camera: String, source: VisionError },
+    /// The pixel → table homography of a zone cannot be computed from the camera model.
+    #[error("zone `{zone}`: {source}")]
+    Homography { zone: String, source: VisionError },
+}
 
 /// The camera model of a simulated camera: its calibration file if it can be read, else a model
 /// for its resolution (1920 × 1080 by default) with a focal length of 0.45 image widths (about
 /// 96° across: a table camera 18 cm above the parts sees 40 × 22 cm) and a little barrel distortion.
-pub fn camera_model(camera: &Camera, base: &Path) -> Result<(CameraModel, String), String> {
+pub fn camera_model(camera: &Camera, base: &Path) -> Result<(CameraModel, String), RenderedVisionError> {
     let mut missing = String::new();
     if let Some(file) = &camera.intrinsics {
         let path = base.join(file);
         if path.exists() {
-            let model = CameraModel::load(&path).map_err(|e| format!("camera `{}`: {}: {e}", camera.name, path.display()))?;
+            let model = CameraModel::load(&path).map_err(|source| RenderedVisionError::Calibration {
+                camera: camera.name.clone(),
+                path: path.clone(),
+                source,
+            })?;
             return Ok((model, format!("calibration {}", path.display())));
         }
         missing = format!(" (its calibration {} does not exist yet; `labflow calibrate camera` writes it)", path.display());
@@ -41,7 +60,7 @@ pub fn camera_model(camera: &Camera, base: &Path) -> Result<(CameraModel, String
     let mut model = CameraModel::pinhole(width, height, f, f, f64::from(width) / 2.0, f64::from(height) / 2.0);
     model.k1 = -0.05;
     model.k2 = 0.01;
-    model.validate().map_err(|e| format!("camera `{}`: {e}", camera.name))?;
+    model.validate().map_err(|source| RenderedVisionError::Camera { camera: camera.name.clone(), source })?;
     Ok((model, format!("default model {width} × {height}, f = {f} px{missing}")))
 }
 
@@ -88,29 +107,29 @@ pub fn zone_homography(
     camera: &Camera,
     observe: &labflow_check::model::Pose,
     pick_z: f64,
-) -> Result<Matrix3<f64>, String> {
+) -> Result<Matrix3<f64>, VisionError> {
     let mount = camera.mount.as_ref().map(|m| m.isometry()).unwrap_or_else(nalgebra::Isometry3::identity);
     let camera_from_zone = (observe.isometry() * mount).inverse();
     let mut pairs = Vec::new();
     for dx in [-120.0, -40.0, 40.0, 120.0] {
         for dy in [-60.0, 0.0, 60.0] {
             let on_table = Point3::new(observe.x + dx, observe.y + dy, pick_z);
-            let pixel = model.project_undistorted(&(camera_from_zone * on_table)).map_err(|e| e.to_string())?;
+            let pixel = model.project_undistorted(&(camera_from_zone * on_table))?;
             pairs.push(PointPair::new(pixel.x, pixel.y, on_table.x, on_table.y));
         }
     }
-    Ok(*Homography::from_pairs(&pairs).map_err(|e| e.to_string())?.matrix())
+    Ok(*Homography::from_pairs(&pairs)?.matrix())
 }
 
 /// A rendered camera that takes the simulated vision's time and honours its faults.
 struct SimRenderedVision {
-    inner: Result<RenderedVision, String>,
+    inner: Result<RenderedVision, VisionError>,
     world: Shared,
 }
 
 impl SimRenderedVision {
     fn vision(&self) -> Result<&RenderedVision, DriverError> {
-        self.inner.as_ref().map_err(|reason| DriverError::Unreachable { device: "vision".to_string(), reason: reason.clone() })
+        self.inner.as_ref().map_err(|e| DriverError::Unreachable { device: "vision".to_string(), reason: e.to_string() })
     }
 
     fn fault(&self, kind: FaultKind) -> bool {
@@ -144,7 +163,7 @@ impl Vision for SimRenderedVision {
 /// Rendered vision for every camera of `lab`, whose calibration files are relative to `base`.
 /// Returns the change to make to each simulated lab, and a line per camera saying which model it
 /// renders with.
-pub fn customizer(lab: &Lab, base: &Path) -> Result<(SimCustomizer, Vec<String>), String> {
+pub fn customizer(lab: &Lab, base: &Path) -> Result<(SimCustomizer, Vec<String>), RenderedVisionError> {
     let mut models = Vec::new();
     let mut notes = Vec::new();
     for camera in &lab.cameras {
@@ -164,7 +183,9 @@ pub fn customizer(lab: &Lab, base: &Path) -> Result<(SimCustomizer, Vec<String>)
         if !matches!(camera.on, Some(Frame::ArmTool(_))) || zone.observe.frame != zone.frame {
             continue;
         }
-        homographies.push((zone.name.clone(), zone_homography(model, camera, &zone.observe, zone.pick_z.get())?));
+        let homography = zone_homography(model, camera, &zone.observe, zone.pick_z.get())
+            .map_err(|source| RenderedVisionError::Homography { zone: zone.name.clone(), source })?;
+        homographies.push((zone.name.clone(), homography));
         notes.push(format!(
             "zone `{}`: pixel → table homography from the camera model at the observation pose{}",
             zone.name,
@@ -176,7 +197,7 @@ pub fn customizer(lab: &Lab, base: &Path) -> Result<(SimCustomizer, Vec<String>)
         for (i, (camera, model)) in models.iter().enumerate() {
             let source = scene_source(sim.world.clone(), camera.name.clone());
             let options = render_options(seed.wrapping_mul(1000).wrapping_add(i as u64 * 100_000_000));
-            let inner = RenderedVision::new(*model, source, options).map_err(|e| e.to_string());
+            let inner = RenderedVision::new(*model, source, options);
             sim.devices.vision.insert(camera.name.clone(), Arc::new(SimRenderedVision { inner, world: sim.world.clone() }));
         }
         for (zone, h) in &homographies {

@@ -3,6 +3,8 @@
 //! through a known camera, point pairs mapped by a known homography, robot poses and marker
 //! observations generated from a known camera mount.
 
+use labflow_drivers::pose::{isometry_from_xyz_rpy, rotation_from_rpy, rpy_of};
+use labflow_drivers::units::{Degrees, Millimetres};
 use labflow_vision::opencv::core::Vector;
 use labflow_vision::opencv::imgcodecs;
 use labflow_vision::render::{ItemKind, RenderOptions, Renderer, Scene, SceneItem};
@@ -34,15 +36,13 @@ fn arg(path: &Path) -> &str {
 /// Facing the camera (its z axis back at it), then tilted about its own axes, degrees.
 fn facing(x: f64, y: f64, z: f64, roll: f64, pitch: f64, yaw: f64) -> Isometry3<f64> {
     let face = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-    let tilt = UnitQuaternion::from_euler_angles(roll.to_radians(), pitch.to_radians(), yaw.to_radians());
+    let tilt = rotation_from_rpy(Degrees::new(roll), Degrees::new(pitch), Degrees::new(yaw));
     Isometry3::from_parts(Translation3::new(x, y, z), face * tilt)
 }
 
 fn pose(x: f64, y: f64, z: f64, roll: f64, pitch: f64, yaw: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_euler_angles(roll.to_radians(), pitch.to_radians(), yaw.to_radians()),
-    )
+    let mm = Millimetres::new;
+    isometry_from_xyz_rpy(mm(x), mm(y), mm(z), Degrees::new(roll), Degrees::new(pitch), Degrees::new(yaw))
 }
 
 #[test]
@@ -165,18 +165,18 @@ fn calibrate_hand_eye_recovers_the_camera_mount() {
     let mut samples = Vec::new();
     for (i, base_from_tool) in tools.iter().enumerate() {
         let camera_from_marker = (base_from_tool * tool_from_camera).inverse() * base_from_marker;
-        let (r, p, y) = base_from_tool.rotation.euler_angles();
+        let (r, p, y) = rpy_of(&base_from_tool.rotation);
         let t = base_from_tool.translation.vector;
         let m = camera_from_marker.translation.vector;
         let q = camera_from_marker.rotation;
         samples.push(serde_json::json!({
-            "tool": { "x": t.x, "y": t.y, "z": t.z, "roll": r.to_degrees(), "pitch": p.to_degrees(), "yaw": y.to_degrees() },
+            "tool": { "x": t.x, "y": t.y, "z": t.z, "roll": r.get(), "pitch": p.get(), "yaw": y.get() },
             // Half the samples give the marker as a quaternion.
             "marker": if i % 2 == 0 {
                 serde_json::json!({ "x": m.x, "y": m.y, "z": m.z, "qw": q.w, "qx": q.i, "qy": q.j, "qz": q.k })
             } else {
-                let (mr, mp, my) = q.euler_angles();
-                serde_json::json!({ "x": m.x, "y": m.y, "z": m.z, "roll": mr.to_degrees(), "pitch": mp.to_degrees(), "yaw": my.to_degrees() })
+                let (mr, mp, my) = rpy_of(&q);
+                serde_json::json!({ "x": m.x, "y": m.y, "z": m.z, "roll": mr.get(), "pitch": mp.get(), "yaw": my.get() })
             },
         }));
     }
@@ -224,7 +224,16 @@ fn calibrate_hand_eye_recovers_the_camera_mount() {
         .expect("writes");
     let out = labflow(&["calibrate", "hand-eye", arg(&file)]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(text(&out.stderr).contains("100,000 mm"), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("sample 1 tool: a coordinate beyond 100,000 mm"), "{}", text(&out.stderr));
+    // A pose with both kinds of rotation is ambiguous; the message names the sample and the pose.
+    std::fs::write(
+        &file,
+        "[{\"tool\": {\"x\": 0, \"y\": 0, \"z\": 0}, \"marker\": {\"x\": 0, \"y\": 0, \"z\": 300, \"yaw\": 5, \"qw\": 1}}]",
+    )
+    .expect("writes");
+    let out = labflow(&["calibrate", "hand-eye", arg(&file)]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("error: sample 1 marker: give roll/pitch/yaw or qw/qx/qy/qz, not both"), "{}", text(&out.stderr));
 }
 
 #[test]

@@ -181,29 +181,49 @@ impl std::fmt::Display for Fault {
     }
 }
 
+/// Why a fault flag could not be read, with the part of the flag that is wrong.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum FaultParseError {
+    #[error("`{0}`: write KIND@p=P, KIND@step=N or KIND@n=N")]
+    NoWhen(String),
+    #[error("unknown fault `{0}`; the faults are {names}", names = fault_names())]
+    UnknownKind(String),
+    #[error("`{0}`: write p=P, step=N or n=N")]
+    BadWhen(String),
+    #[error("`{0}` is not a probability")]
+    NotAProbability(String),
+    #[error("a probability is between 0 and 1, not {0}")]
+    ProbabilityOutOfRange(f64),
+    #[error("`{0}` is not a step number")]
+    NotAStep(String),
+    #[error("`{0}`: n counts from 1")]
+    NotAnOccurrence(String),
+}
+
+fn fault_names() -> String {
+    FaultKind::ALL.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
+}
+
 impl Fault {
     /// Reads `KIND@p=0.1`, `KIND@step=12` or `KIND@n=3`, e.g. `grasp-lost@p=0.05`.
-    pub fn parse(text: &str) -> Result<Fault, String> {
-        let (kind, when) = text.split_once('@').ok_or_else(|| format!("`{text}`: write KIND@p=P, KIND@step=N or KIND@n=N"))?;
-        let kind = FaultKind::ALL.into_iter().find(|k| k.name() == kind).ok_or_else(|| {
-            let names: Vec<&str> = FaultKind::ALL.iter().map(|k| k.name()).collect();
-            format!("unknown fault `{kind}`; the faults are {}", names.join(", "))
-        })?;
-        let (key, value) = when.split_once('=').ok_or_else(|| format!("`{when}`: write p=P, step=N or n=N"))?;
+    pub fn parse(text: &str) -> Result<Fault, FaultParseError> {
+        let (kind, when) = text.split_once('@').ok_or_else(|| FaultParseError::NoWhen(text.to_string()))?;
+        let kind = FaultKind::ALL.into_iter().find(|k| k.name() == kind).ok_or_else(|| FaultParseError::UnknownKind(kind.to_string()))?;
+        let (key, value) = when.split_once('=').ok_or_else(|| FaultParseError::BadWhen(when.to_string()))?;
         let when = match key {
             "p" => {
-                let p: f64 = value.parse().map_err(|_| format!("`{value}` is not a probability"))?;
+                let p: f64 = value.parse().map_err(|_| FaultParseError::NotAProbability(value.to_string()))?;
                 if !(0.0..=1.0).contains(&p) {
-                    return Err(format!("a probability is between 0 and 1, not {p}"));
+                    return Err(FaultParseError::ProbabilityOutOfRange(p));
                 }
                 FaultWhen::Probability(p)
             }
-            "step" => FaultWhen::Step(value.parse().map_err(|_| format!("`{value}` is not a step number"))?),
+            "step" => FaultWhen::Step(value.parse().map_err(|_| FaultParseError::NotAStep(value.to_string()))?),
             "n" => match value.parse::<usize>() {
                 Ok(n) if n >= 1 => FaultWhen::Occurrence(n),
-                _ => return Err(format!("`{value}`: n counts from 1")),
+                _ => return Err(FaultParseError::NotAnOccurrence(value.to_string())),
             },
-            other => return Err(format!("`{other}`: write p=P, step=N or n=N")),
+            other => return Err(FaultParseError::BadWhen(other.to_string())),
         };
         Ok(Fault { kind, when })
     }
@@ -218,9 +238,22 @@ mod tests {
         assert_eq!(Fault::parse("grasp-lost@p=0.05"), Ok(Fault { kind: FaultKind::GraspLost, when: FaultWhen::Probability(0.05) }));
         assert_eq!(Fault::parse("marker-not-seen@step=12"), Ok(Fault { kind: FaultKind::MarkerNotSeen, when: FaultWhen::Step(12) }));
         assert_eq!(Fault::parse("disconnect@n=3"), Ok(Fault { kind: FaultKind::Disconnect, when: FaultWhen::Occurrence(3) }));
-        assert!(Fault::parse("grasp@p=0.1").is_err());
-        assert!(Fault::parse("grasp-lost@p=2").is_err());
-        assert!(Fault::parse("grasp-lost").is_err());
-        assert!(Fault::parse("grasp-lost@n=0").is_err());
+        assert_eq!(Fault::parse("grasp@p=0.1"), Err(FaultParseError::UnknownKind("grasp".to_string())));
+        assert_eq!(Fault::parse("grasp-lost@p=2"), Err(FaultParseError::ProbabilityOutOfRange(2.0)));
+        assert_eq!(Fault::parse("grasp-lost"), Err(FaultParseError::NoWhen("grasp-lost".to_string())));
+        assert_eq!(Fault::parse("grasp-lost@n=0"), Err(FaultParseError::NotAnOccurrence("0".to_string())));
+        assert_eq!(Fault::parse("grasp-lost@at=3"), Err(FaultParseError::BadWhen("at".to_string())));
+        assert_eq!(Fault::parse("grasp-lost@step=x"), Err(FaultParseError::NotAStep("x".to_string())));
+    }
+
+    #[test]
+    fn a_fault_error_names_the_wrong_part_and_what_to_write() {
+        // The messages the command prints after `--fault `, as before they were typed.
+        assert_eq!(
+            FaultParseError::UnknownKind("grasp".to_string()).to_string(),
+            "unknown fault `grasp`; the faults are marker-not-seen, no-contact, qr-unreadable, grasp-lost, instrument-error, disconnect"
+        );
+        assert_eq!(FaultParseError::NotAProbability("lots".to_string()).to_string(), "`lots` is not a probability");
+        assert_eq!(FaultParseError::NoWhen("disconnect".to_string()).to_string(), "`disconnect`: write KIND@p=P, KIND@step=N or KIND@n=N");
     }
 }

@@ -10,7 +10,7 @@ pub mod devices;
 pub mod monitor;
 pub mod world;
 
-pub use config::{Fault, FaultKind, FaultWhen, SimConfig};
+pub use config::{Fault, FaultKind, FaultParseError, FaultWhen, SimConfig};
 pub use monitor::{Operation, Phase, SimMonitor, Violation};
 pub use world::{Pick, Placement, SimReport, Sorted, Sticker, StickerKind, QR_STICKER};
 
