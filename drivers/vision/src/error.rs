@@ -1,47 +1,63 @@
 //! What can go wrong in the vision pipeline, and how it reaches the driver layer.
 
 use labflow_drivers::DriverError;
-use std::fmt;
 use std::path::{Path, PathBuf};
 
 /// A failure of a vision computation. Every variant carries enough context to tell the operator
 /// what to fix without reading the code.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum VisionError {
     /// OpenCV itself reported an error; the message is OpenCV's.
+    #[error("OpenCV failed while {context}: {message}")]
     OpenCv { context: &'static str, message: String },
     /// A file could not be read or written.
+    #[error("{}: {message}", path.display())]
     Io { path: PathBuf, message: String },
     /// A file or text had the wrong syntax or content (TOML, CSV).
+    #[error("{what}: {message}")]
     Parse { what: String, message: String },
     /// A camera model whose numbers cannot describe a real camera.
+    #[error("invalid camera model: {0}")]
     InvalidCamera(String),
     /// A marker dictionary name that is not one OpenCV ships.
+    #[error("unknown marker dictionary `{0}` (known: {known})", known = crate::markers::DICTIONARY_NAMES.join(", "))]
     UnknownDictionary(String),
     /// A marker id that the dictionary does not contain.
+    #[error("marker id {id} is not in dictionary `{dictionary}`, which has ids 0 to {}", count.saturating_sub(1))]
     MarkerIdOutOfRange { dictionary: String, id: u32, count: u32 },
     /// An image with no pixels.
+    #[error("the image is empty")]
     EmptyImage,
     /// An image of a type or shape the pipeline cannot use.
+    #[error("unusable image: {0}")]
     BadImage(String),
     /// A number that had to be finite was NaN or infinite.
+    #[error("not a finite number: {0}")]
     NotFinite(String),
     /// An argument outside its valid range (a negative size, a zero grid cell).
+    #[error("invalid argument: {0}")]
     InvalidArgument(String),
     /// Point pairs or poses that do not determine the result (collinear points, no rotation).
+    #[error("degenerate input: {0}")]
     Degenerate(String),
     /// Fewer point pairs than the computation needs.
+    #[error("{got} point pairs given, at least {needed} are needed")]
     TooFewPoints { needed: usize, got: usize },
     /// Fewer hand-eye samples (robot pose and marker observation) than the computation needs.
+    #[error("{got} samples (tool pose and marker observation) given, at least {needed} are needed")]
     TooFewSamples { needed: usize, got: usize },
     /// Fewer calibration views showed the board than the calibration needs.
+    #[error("the chessboard was found in {found} of {total} images, at least {needed} are needed")]
     TooFewViews { needed: usize, found: usize, total: usize },
     /// A point that cannot be projected or undistorted (behind the camera, outside the lens model).
+    #[error("cannot project: {0}")]
     Projection(String),
     /// A scene that cannot be rendered.
+    #[error("cannot render the scene: {0}")]
     Render(String),
     /// The camera the vision pipeline reads from failed.
+    #[error("the camera failed: {0}")]
     Camera(DriverError),
 }
 
@@ -55,40 +71,6 @@ impl VisionError {
         move |e| VisionError::Io { path: path.to_path_buf(), message: e.to_string() }
     }
 }
-
-impl fmt::Display for VisionError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            VisionError::OpenCv { context, message } => write!(f, "OpenCV failed while {context}: {message}"),
-            VisionError::Io { path, message } => write!(f, "{}: {message}", path.display()),
-            VisionError::Parse { what, message } => write!(f, "{what}: {message}"),
-            VisionError::InvalidCamera(m) => write!(f, "invalid camera model: {m}"),
-            VisionError::UnknownDictionary(name) => {
-                write!(f, "unknown marker dictionary `{name}` (known: {})", crate::markers::DICTIONARY_NAMES.join(", "))
-            }
-            VisionError::MarkerIdOutOfRange { dictionary, id, count } => {
-                write!(f, "marker id {id} is not in dictionary `{dictionary}`, which has ids 0 to {}", count.saturating_sub(1))
-            }
-            VisionError::EmptyImage => write!(f, "the image is empty"),
-            VisionError::BadImage(m) => write!(f, "unusable image: {m}"),
-            VisionError::NotFinite(m) => write!(f, "not a finite number: {m}"),
-            VisionError::InvalidArgument(m) => write!(f, "invalid argument: {m}"),
-            VisionError::Degenerate(m) => write!(f, "degenerate input: {m}"),
-            VisionError::TooFewPoints { needed, got } => write!(f, "{got} point pairs given, at least {needed} are needed"),
-            VisionError::TooFewSamples { needed, got } => {
-                write!(f, "{got} samples (tool pose and marker observation) given, at least {needed} are needed")
-            }
-            VisionError::TooFewViews { needed, found, total } => {
-                write!(f, "the chessboard was found in {found} of {total} images, at least {needed} are needed")
-            }
-            VisionError::Projection(m) => write!(f, "cannot project: {m}"),
-            VisionError::Render(m) => write!(f, "cannot render the scene: {m}"),
-            VisionError::Camera(e) => write!(f, "the camera failed: {e}"),
-        }
-    }
-}
-
-impl std::error::Error for VisionError {}
 
 /// The name the driver layer reports vision failures under.
 const DEVICE: &str = "vision";
@@ -115,5 +97,31 @@ pub(crate) fn ensure_finite(what: &str, values: &[f64]) -> Result<(), VisionErro
         Ok(())
     } else {
         Err(VisionError::NotFinite(what.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_say_what_to_fix() {
+        let e = VisionError::MarkerIdOutOfRange { dictionary: "4x4_50".to_string(), id: 50, count: 50 };
+        assert_eq!(e.to_string(), "marker id 50 is not in dictionary `4x4_50`, which has ids 0 to 49");
+        let e = VisionError::Io { path: PathBuf::from("/cell/eye.toml"), message: "not found".to_string() };
+        assert_eq!(e.to_string(), "/cell/eye.toml: not found");
+        let e = VisionError::UnknownDictionary("5x5_9".to_string());
+        assert!(e.to_string().starts_with("unknown marker dictionary `5x5_9` (known: 4x4_50, 4x4_100,"), "{e}");
+        assert_eq!(VisionError::TooFewPoints { needed: 4, got: 3 }.to_string(), "3 point pairs given, at least 4 are needed");
+    }
+
+    #[test]
+    fn the_driver_layer_sees_a_configuration_problem_or_a_lost_device() {
+        let unknown = DriverError::from(VisionError::UnknownDictionary("5x5_9".to_string()));
+        assert!(matches!(unknown, DriverError::Unsupported { ref device, .. } if device == "vision"), "{unknown:?}");
+        let lost = DriverError::from(VisionError::EmptyImage);
+        assert!(matches!(lost, DriverError::Unreachable { ref reason, .. } if reason == "the image is empty"), "{lost:?}");
+        let camera = DriverError::QrUnreadable;
+        assert_eq!(DriverError::from(VisionError::Camera(camera.clone())), camera);
     }
 }
