@@ -97,12 +97,13 @@ pub trait TouchProbe: Send + Sync {
     ) -> Result<Point3<f64>, DriverError>;
 }
 
-/// Where a mobile base is in its map.
+/// Where a mobile base is in its map: a pose in the plane, which is all a base's navigation
+/// knows (as a [`Pose`], it is `labflow_cell::pose::isometry_from_xyz_rpy(x, y, 0, 0, 0, heading)`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BasePose {
     pub x: Millimetres,
     pub y: Millimetres,
-    /// Anticlockwise from the map's x axis.
+    /// Anticlockwise from the map's x axis: the yaw of the convention of `labflow_cell::pose`.
     pub heading: Degrees,
 }
 

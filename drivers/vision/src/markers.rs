@@ -267,7 +267,7 @@ impl MarkerDetector {
     pub fn detect_with_pose(&self, image: &Mat, camera: &CameraModel, size_mm: f64) -> Result<Vec<MarkerDetection>, VisionError> {
         check_marker_size(size_mm)?;
         camera.validate()?;
-        self.detect_in(image, Some(camera))?.iter().map(|m| marker_pose(camera, &m.corners, size_mm).map(|d| d.with_id(m.id))).collect()
+        self.detect_in(image, Some(camera))?.iter().map(|m| marker_pose(camera, m.id, &m.corners, size_mm)).collect()
     }
 }
 
@@ -423,27 +423,11 @@ fn check_marker_size(size_mm: f64) -> Result<(), VisionError> {
     Ok(())
 }
 
-/// A marker pose without its id yet.
-pub struct MarkerPose {
-    pub camera_from_marker: Isometry3<f64>,
-    /// RMS distance between the detected corners and the corners projected from the pose, px.
-    pub reprojection_error: f64,
-}
-
-impl MarkerPose {
-    fn with_id(self, id: u32) -> MarkerDetection {
-        MarkerDetection {
-            id,
-            camera_from_marker: self.camera_from_marker,
-            reprojection_error: labflow_drivers::units::Pixels::new(self.reprojection_error),
-        }
-    }
-}
-
-/// The pose of a square marker of side `size_mm` from its corners in (distorted) image pixels:
-/// `SOLVEPNP_IPPE_SQUARE`, then a Levenberg-Marquardt refinement of the reprojection error, which
-/// IPPE does not minimise exactly.
-pub fn marker_pose(camera: &CameraModel, corners: &[Point2<f64>; 4], size_mm: f64) -> Result<MarkerPose, VisionError> {
+/// The pose of the square marker `id` of side `size_mm` from its corners in (distorted) image
+/// pixels, as the driver layer reports it (with the RMS distance between the detected corners and
+/// those projected from the pose): `SOLVEPNP_IPPE_SQUARE`, then a Levenberg-Marquardt refinement of
+/// the reprojection error, which IPPE does not minimise exactly.
+pub fn marker_pose(camera: &CameraModel, id: u32, corners: &[Point2<f64>; 4], size_mm: f64) -> Result<MarkerDetection, VisionError> {
     check_marker_size(size_mm)?;
     let flat: Vec<f64> = corners.iter().flat_map(|c| [c.x, c.y]).collect();
     ensure_finite("a marker corner", &flat)?;
@@ -466,7 +450,7 @@ pub fn marker_pose(camera: &CameraModel, corners: &[Point2<f64>; 4], size_mm: f6
         .map_err(VisionError::cv("refining a marker pose"))?;
     let pose = isometry_from_rvec_tvec(&rvec, &tvec)?;
     let reprojection_error = rms_reprojection(camera, &pose, &object, corners)?;
-    Ok(MarkerPose { camera_from_marker: pose, reprojection_error })
+    Ok(MarkerDetection { id, camera_from_marker: pose, reprojection_error: labflow_drivers::units::Pixels::new(reprojection_error) })
 }
 
 /// The RMS distance (px) between `observed` and the projection of `object` seen from `pose`.

@@ -2,7 +2,7 @@
 
 mod common;
 
-use labflow_vision::markers::{marker_pose, Dictionary, MarkerDetector, DICTIONARY_NAMES};
+use labflow_vision::markers::{marker_object_points, marker_pose, Dictionary, MarkerDetector, DICTIONARY_NAMES};
 use labflow_vision::opencv::core::{Mat, Scalar, CV_32FC1, CV_8UC1};
 use labflow_vision::render::{ItemKind, RenderOptions, Renderer, Scene, SceneItem};
 use labflow_vision::VisionError;
@@ -131,5 +131,20 @@ fn bad_input_is_a_typed_error() {
         assert!(detector.detect_with_pose(&blank, &camera, size).is_err(), "size {size} should be refused");
     }
     let corners = [Point2::new(900.0, 500.0), Point2::new(1000.0, 500.0), Point2::new(1000.0, f64::NAN), Point2::new(900.0, 600.0)];
-    assert!(matches!(marker_pose(&camera, &corners, 70.0), Err(VisionError::NotFinite(_))));
+    assert!(matches!(marker_pose(&camera, 7, &corners, 70.0), Err(VisionError::NotFinite(_))));
+}
+
+#[test]
+fn a_marker_pose_from_exact_corners_is_the_pose_they_were_projected_from() {
+    // The corners of a 70 mm marker projected (with the lens distortion) from a known tilted
+    // pose: the pose comes back, under the id it was asked for, with no reprojection error to
+    // speak of.
+    let camera = common::camera();
+    let truth = common::facing(60.0, -40.0, 480.0, 15.0, -10.0, 30.0);
+    let corners = marker_object_points(70.0).map(|p| camera.project(&(truth * p)).unwrap());
+    let detection = marker_pose(&camera, 7, &corners, 70.0).unwrap();
+    assert_eq!(detection.id, 7);
+    let (dt, dr) = common::pose_error(&truth, &detection.camera_from_marker);
+    assert!(dt < 1e-3 && dr < 1e-3, "off by {dt} mm and {dr}°");
+    assert!(detection.reprojection_error.get() < 1e-6, "{:?}", detection.reprojection_error);
 }

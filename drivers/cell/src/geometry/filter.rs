@@ -10,11 +10,11 @@ use nalgebra::{Isometry3, Matrix4, Quaternion, Translation3, UnitQuaternion, Vec
 /// The iteration limit for the 4×4 eigen decomposition, so that it returns instead of looping.
 const EIGEN_ITERATIONS: usize = 1000;
 
-/// A filtered pose and how many samples went into it.
+/// A filtered pose and how many samples went into it: one pose and its figures.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FilteredPose {
     /// The mean of the kept samples.
-    pub pose: Isometry3<f64>,
+    pub pose: crate::Pose,
     /// How many samples were kept.
     pub kept: usize,
     /// How many samples were rejected as outliers or for not being finite.

@@ -169,13 +169,15 @@ pub struct Touches {
     pub faces: [Vec<Point3<f64>>; 3],
 }
 
-/// The result of a fine localization.
+/// The result of a fine localization: the station's pose in the world, in its two frames, and how
+/// well the touches fit it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FinePose {
     /// The instrument frame (corner, marker-parallel axes) in the world.
-    pub world_from_inst: Isometry3<f64>,
-    /// The marker frame in the world, refined by the touches.
-    pub world_from_marker: Isometry3<f64>,
+    pub world_from_inst: crate::Pose,
+    /// The marker frame in the world, refined by the touches: `world_from_inst` times the layout's
+    /// inst_from_marker (a translation), kept beside it because the executor needs both.
+    pub world_from_marker: crate::Pose,
     /// RMS distance of the (tip-compensated) points from their fitted planes, mm. It covers every
     /// point given, so for the six-point method it is zero on the six points it uses and shows how
     /// well any further points agree.
