@@ -169,13 +169,15 @@ pub struct Touches {
     pub faces: [Vec<Point3<f64>>; 3],
 }
 
-/// The result of a fine localization.
+/// The result of a fine localization: the station's pose in the world, in its two frames, and how
+/// well the touches fit it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FinePose {
     /// The instrument frame (corner, marker-parallel axes) in the world.
-    pub world_from_inst: Isometry3<f64>,
-    /// The marker frame in the world, refined by the touches.
-    pub world_from_marker: Isometry3<f64>,
+    pub world_from_inst: crate::Pose,
+    /// The marker frame in the world, refined by the touches: `world_from_inst` times the layout's
+    /// inst_from_marker (a translation), kept beside it because the executor needs both.
+    pub world_from_marker: crate::Pose,
     /// RMS distance of the (tip-compensated) points from their fitted planes, mm. It covers every
     /// point given, so for the six-point method it is zero on the six points it uses and shows how
     /// well any further points agree.
@@ -532,6 +534,7 @@ fn assemble(layout: &TouchLayout, touches: &Touches, tip_radius: f64, corner: Po
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::units::Degrees;
 
     /// The example layout of DESIGN.md (3 + 2 + 1 points), for the geometry's unit tests.
     pub(crate) fn example() -> TouchLayout {
@@ -556,7 +559,7 @@ pub(crate) mod tests {
 
     #[test]
     fn kabsch_recovers_a_rotation_and_never_returns_a_mirror() {
-        let truth = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1);
+        let truth = crate::pose::rotation_from_rpy(Degrees::new(17.0), Degrees::new(-11.0), Degrees::new(63.0));
         let nominal = [Vector3::x_axis(), Vector3::y_axis(), Vector3::z_axis()];
         let measured = nominal.map(|n| truth * n);
         let r = kabsch(&measured, &nominal).unwrap();
