@@ -20,6 +20,18 @@ pub const VIEW_DISTANCE: Millimetres = Millimetres::new(300.0);
 /// Frames per second of a `measure`.
 pub const FRAME_RATE: f64 = 30.0;
 
+/// Where the camera is when it looks at a marker at `marker` (a point in the world): straight
+/// down from `distance` above it ([`VIEW_DISTANCE`] unless the run says otherwise), its optical
+/// axis along the world's −z (roll 180°). The checker and the executor both place it here.
+pub fn camera_view(marker: nalgebra::Point3<f64>, distance: Millimetres) -> labflow_cell::Pose {
+    use labflow_cell::units::Degrees;
+    let above = marker + nalgebra::Vector3::new(0.0, 0.0, distance.get());
+    labflow_cell::Pose::from_parts(
+        nalgebra::Translation3::from(above.coords),
+        labflow_cell::pose::rotation_from_rpy(Degrees::new(180.0), Degrees::new(0.0), Degrees::new(0.0)),
+    )
+}
+
 /// The touch layout of a station, if it declares touch points.
 pub fn touch_layout(station: &Station) -> Option<TouchLayout> {
     TouchLayout::of_station(station)

@@ -8,7 +8,7 @@ use crate::model::Frame;
 use crate::plan::{PlanPose, PlanValue};
 use crate::types::Kind;
 use crate::units::{find_unit, Dim};
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3};
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum RtValue {
@@ -61,7 +61,8 @@ impl RtValue {
             }
             RtValue::Pose { pose, frame } => {
                 let t = pose.translation.vector;
-                let (r, p, y) = pose.rotation.euler_angles();
+                let (r, p, y) = labflow_cell::pose::rpy_of(&pose.rotation);
+                let (r, p, y) = (r.get().to_radians(), p.get().to_radians(), y.get().to_radians());
                 let frame = frame.as_ref().map(|f| format!(" in {f}")).unwrap_or_default();
                 format!(
                     "pose(x: {:.2} mm, y: {:.2} mm, z: {:.2} mm, roll: {:.2} deg, pitch: {:.2} deg, yaw: {:.2} deg){frame}",
@@ -135,21 +136,34 @@ pub fn plan_pose(p: &PlanPose) -> Isometry3<f64> {
     isometry(p.x, p.y, p.z, p.roll, p.pitch, p.yaw)
 }
 
-/// mm and degrees, rotation R = Rz(yaw)·Ry(pitch)·Rx(roll).
+/// mm and degrees, in the one convention (`labflow_cell::pose`).
 pub fn isometry(x: f64, y: f64, z: f64, roll: f64, pitch: f64, yaw: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_euler_angles(roll.to_radians(), pitch.to_radians(), yaw.to_radians()),
+    use labflow_cell::units::{Degrees, Millimetres};
+    labflow_cell::pose::isometry_from_xyz_rpy(
+        Millimetres::new(x),
+        Millimetres::new(y),
+        Millimetres::new(z),
+        Degrees::new(roll),
+        Degrees::new(pitch),
+        Degrees::new(yaw),
     )
 }
 
-/// `pose + offset`: translation along the frame's axes, rotation after the pose's own.
-pub fn apply_offset(pose: &Isometry3<f64>, offset: &[f64; 6], sign: f64) -> Isometry3<f64> {
-    let delta = UnitQuaternion::from_euler_angles(
-        (sign * offset[3]).to_radians(),
-        (sign * offset[4]).to_radians(),
-        (sign * offset[5]).to_radians(),
-    );
-    let t = pose.translation.vector + nalgebra::Vector3::new(offset[0], offset[1], offset[2]) * sign;
-    Isometry3::from_parts(Translation3::from(t), pose.rotation * delta)
+/// An offset as the values carry it (x, y, z in mm, roll, pitch, yaw in degrees), times `sign`.
+pub fn offset(offset: &[f64; 6], sign: f64) -> labflow_cell::pose::Offset {
+    use labflow_cell::units::{Degrees, Millimetres};
+    let [x, y, z, roll, pitch, yaw] = offset.map(|v| v * sign);
+    labflow_cell::pose::Offset {
+        x: Millimetres::new(x),
+        y: Millimetres::new(y),
+        z: Millimetres::new(z),
+        roll: Degrees::new(roll),
+        pitch: Degrees::new(pitch),
+        yaw: Degrees::new(yaw),
+    }
+}
+
+/// `pose + offset` (`sign` 1) or `pose - offset` (`sign` -1), by `labflow_cell::pose::apply_offset`.
+pub fn apply_offset(pose: &Isometry3<f64>, offset_values: &[f64; 6], sign: f64) -> Isometry3<f64> {
+    labflow_cell::pose::apply_offset(pose, &offset(offset_values, sign))
 }

@@ -234,11 +234,8 @@ impl Checker<'_> {
             let camera = self.lab.cameras.iter().find(|c| c.on == Some(Frame::ArmTool(arm_name.clone()))).cloned();
             if let Some(camera) = camera {
                 let view = crate::motion::VIEW_DISTANCE.get();
-                let above = world_from_marker.translation.vector + nalgebra::Vector3::new(0.0, 0.0, view);
-                let world_from_camera = nalgebra::Isometry3::from_parts(
-                    nalgebra::Translation3::from(above),
-                    nalgebra::UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0),
-                );
+                let world_from_camera =
+                    crate::motion::camera_view(nalgebra::Point3::from(world_from_marker.translation.vector), crate::motion::VIEW_DISTANCE);
                 let mount = camera.mount.as_ref().map(|m| m.isometry()).unwrap_or_else(nalgebra::Isometry3::identity);
                 let tool = world_from_camera * mount.inverse();
                 let what = format!("the camera's view of `{name}`'s marker, {} mm above it,", fmt(view));

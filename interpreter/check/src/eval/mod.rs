@@ -221,19 +221,13 @@ pub fn example_unit(dim: Dim) -> String {
 /// `pose + offset`: the translation is added along the axes of the pose's frame and the rotation
 /// is applied after the pose's own, so `handover + offset(z: 20 mm)` is 20 mm above it.
 pub fn apply_offset(pose: &PoseValue, offset: &[f64; 6], subtract: bool) -> PoseValue {
-    let s = if subtract { -1.0 } else { 1.0 };
-    let base = nalgebra::UnitQuaternion::from_euler_angles(pose.rpy[0].to_radians(), pose.rpy[1].to_radians(), pose.rpy[2].to_radians());
-    let delta = nalgebra::UnitQuaternion::from_euler_angles(
-        (s * offset[3]).to_radians(),
-        (s * offset[4]).to_radians(),
-        (s * offset[5]).to_radians(),
-    );
-    let (roll, pitch, yaw) = (base * delta).euler_angles();
-    PoseValue {
-        xyz: [pose.xyz[0] + s * offset[0], pose.xyz[1] + s * offset[1], pose.xyz[2] + s * offset[2]],
-        rpy: [roll.to_degrees(), pitch.to_degrees(), yaw.to_degrees()],
-        frame: pose.frame.clone(),
-    }
+    let sign = if subtract { -1.0 } else { 1.0 };
+    let [x, y, z] = pose.xyz;
+    let [roll, pitch, yaw] = pose.rpy;
+    let moved = crate::value::apply_offset(&crate::value::isometry(x, y, z, roll, pitch, yaw), offset, sign);
+    let (roll, pitch, yaw) = labflow_cell::pose::rpy_of(&moved.rotation);
+    let t = moved.translation.vector;
+    PoseValue { xyz: [t.x, t.y, t.z], rpy: [roll.get(), pitch.get(), yaw.get()], frame: pose.frame.clone() }
 }
 
 /// Whether a model kind declared `name` (used by `ModelKind` lookups in names).

@@ -29,7 +29,7 @@ mod cell;
 mod protocol;
 mod work;
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use std::collections::{BTreeMap, BTreeSet};
 
 /// The comment that ends a statement whose reach is only known at run time.
@@ -266,10 +266,7 @@ fn pose_text(xyz: [f64; 3], rpy: [f64; 3]) -> String {
 }
 
 fn iso(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(xyz[0], xyz[1], xyz[2]),
-        UnitQuaternion::from_euler_angles(rpy[0].to_radians(), rpy[1].to_radians(), rpy[2].to_radians()),
-    )
+    crate::value::isometry(xyz[0], xyz[1], xyz[2], rpy[0], rpy[1], rpy[2])
 }
 
 /// How far a rotation tilts the z axis, degrees.

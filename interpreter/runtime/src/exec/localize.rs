@@ -11,7 +11,7 @@ use labflow_drivers::error::DriverError;
 use labflow_drivers::geometry::{self, TouchLayout, Touches};
 use labflow_drivers::traits::{Arm, TouchProbe};
 use labflow_drivers::units::Millimetres;
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::Isometry3;
 
 impl Executor<'_> {
     // --- localization ---------------------------------------------------------------------
@@ -72,8 +72,8 @@ impl Executor<'_> {
         if let Some(nominal) = nominal_marker {
             // Camera straight above the marker, looking down.
             let mount = camera.mount.as_ref().map(|m| m.isometry()).unwrap_or_else(Isometry3::identity);
-            let above = Translation3::from(nominal.translation.vector + Vector3::new(0.0, 0.0, self.options.view_distance.get()));
-            let world_from_camera = Isometry3::from_parts(above, UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0));
+            let world_from_camera =
+                labflow_check::motion::camera_view(nalgebra::Point3::from(nominal.translation.vector), self.options.view_distance);
             self.move_arm(arm, &(world_from_camera * mount.inverse()), self.arm_speed(arm)).await?;
         }
         let detections = self.devices.vision_for(&camera.name)?.detect_markers(&marker.dict, marker.size).await?;

@@ -278,7 +278,8 @@ protocol p(one: count = 1) {{
     assert_eq!(logs[0], "15 mm");
     assert!((logs[1].parse::<f64>().expect("a number") - std::f64::consts::PI).abs() < 1e-6, "{}", logs[1]);
     assert_eq!(logs[2], "3 0.25 false");
-    assert_eq!(logs[3], "pose(x: 60.00 mm, y: 280.00 mm, z: 80.00 mm, roll: 0.00 deg, pitch: -0.00 deg, yaw: 0.00 deg) in mg.base");
+    // The one Euler convention never writes an angle as -0.
+    assert_eq!(logs[3], "pose(x: 60.00 mm, y: 280.00 mm, z: 80.00 mm, roll: 0.00 deg, pitch: 0.00 deg, yaw: 0.00 deg) in mg.base");
     assert_eq!(logs[4], "521 mm");
     assert_eq!(logs[5], "2 1");
     assert_eq!(logs[6], "2.5 N");

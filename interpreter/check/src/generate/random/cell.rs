@@ -5,7 +5,8 @@ use super::{
     iso, pose_text, tilt, ArmSpec, Gen, GripKind, Layout, StationSpec, StorageSpec, ZoneSpec, APPROACH, ARM_MODELS, INSTRUMENTS, MARGIN,
     VIEW,
 };
-use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use labflow_cell::units::Degrees;
+use nalgebra::{Isometry3, Point3, Vector3};
 use std::fmt::Write;
 
 impl Gen {
@@ -209,7 +210,7 @@ impl Gen {
             arm.and_then(|arm| {
                 (0..20).find_map(|_| {
                     let h_world = self.point_near(&arm, 0.4, 0.75, (-20.0, 150.0));
-                    let rotation = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw.to_radians());
+                    let rotation = labflow_cell::pose::rotation_from_rpy(Degrees::new(0.0), Degrees::new(0.0), Degrees::new(yaw));
                     let offset = rotation * Vector3::new(h_xyz[0], h_xyz[1], h_xyz[2]);
                     let p = h_world.coords - offset;
                     let p = Vector3::new(p.x.round(), p.y.round(), p.z.round());

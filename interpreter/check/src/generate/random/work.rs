@@ -2,7 +2,9 @@
 //! release, driving and localizing a station, a station's cycle, `for` over stations, a QR scan.
 
 use super::{mm, pose_text, tilt, ArmSpec, BaseAt, Gen, StationSpec, StorageSpec, DYNAMIC};
-use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use labflow_cell::pose::{rotation_from_rpy, rpy_of};
+use labflow_cell::units::Degrees;
+use nalgebra::{Isometry3, Point3, Vector3};
 
 impl Gen {
     /// A target pose for an arm's move: in `world`, its base, another arm's base or tool.
@@ -41,9 +43,9 @@ impl Gen {
                 let Some(other) = self.rng.pick(&self.cell.arms).cloned() else { return };
                 let p = self.point_near(&arm, 0.3, 0.8, (0.0, 200.0));
                 let local = other.world_from_base.inverse() * p;
-                let r = UnitQuaternion::from_euler_angles(rpy[0].to_radians(), 0.0, (rpy[2] - other.yaw).to_radians());
-                let (roll, _, yaw) = r.euler_angles();
-                let local_rpy = [roll.to_degrees().round(), 0.0, yaw.to_degrees().round()];
+                let r = rotation_from_rpy(Degrees::new(rpy[0]), Degrees::new(0.0), Degrees::new(rpy[2] - other.yaw));
+                let (roll, _, yaw) = rpy_of(&r);
+                let local_rpy = [roll.get().round(), 0.0, yaw.get().round()];
                 self.step(format!(
                     "move {} to {} in {}.base{speed}",
                     arm.name,
@@ -252,9 +254,9 @@ impl Gen {
             return;
         }
         let t = in_frame.translation.vector;
-        let (roll, pitch, yaw) = in_frame.rotation.euler_angles();
+        let (roll, pitch, yaw) = rpy_of(&in_frame.rotation);
         let xyz = [t.x.round(), t.y.round(), t.z.round()];
-        let rpy = [roll.to_degrees().round(), pitch.to_degrees().round(), yaw.to_degrees().round()];
+        let rpy = [roll.get().round(), pitch.get().round(), yaw.get().round()];
         let h = self.handler();
         self.step(format!("move {} to {} in {}.{frame}{h}{dynamic}", arm.name, pose_text(xyz, rpy), station.name));
     }
