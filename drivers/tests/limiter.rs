@@ -164,6 +164,7 @@ fn limits_are_read_from_the_resolved_arm_in_their_own_units() {
     let arm = labflow_drivers::model::Arm {
         name: "r".to_string(),
         model: None,
+        vendor: None,
         dof: Some(6),
         reach: Mm::new(850.0),
         min_reach: Mm::new(0.0),
@@ -175,6 +176,8 @@ fn limits_are_read_from_the_resolved_arm_in_their_own_units() {
         gripper: None,
         camera: None,
         home: None,
+        repeatability: None,
+        connection: Default::default(),
     };
     let limits = Limits::from_model(&arm);
     let recorder = Arc::new(Recorder::default());

@@ -168,22 +168,89 @@ impl Lab {
     }
 }
 
+/// The kinds of device a driver may drive.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DeviceKind {
+    Arm,
+    Base,
+    Camera,
+    Instrument,
+}
+
+impl DeviceKind {
+    /// The word a lab uses for it.
+    pub fn word(self) -> &'static str {
+        match self {
+            DeviceKind::Arm => "arm",
+            DeviceKind::Base => "base",
+            DeviceKind::Camera => "camera",
+            DeviceKind::Instrument => "station",
+        }
+    }
+}
+
+/// A driver labflow has, by the name a lab's `driver:` field gives it.
+#[derive(Debug)]
+pub struct DriverInfo {
+    pub name: &'static str,
+    /// The kinds of device it drives.
+    pub drives: &'static [DeviceKind],
+    pub doc: &'static str,
+}
+
+/// Every driver labflow knows: the one list the checker holds `driver:` fields to, and the one a
+/// run picks its drivers from. A real device family's driver is added here when it exists.
+pub const DRIVERS: &[DriverInfo] = &[DriverInfo {
+    name: "simulated",
+    drives: &[DeviceKind::Arm, DeviceKind::Base, DeviceKind::Camera, DeviceKind::Instrument],
+    doc: "the simulated lab of `labflow dry-run`; it connects to nothing",
+}];
+
+/// The driver of that name, if labflow has it.
+pub fn driver(name: &str) -> Option<&'static DriverInfo> {
+    DRIVERS.iter().find(|d| d.name == name)
+}
+
+/// The real device a run connects to, as the lab declares it: which driver, and where.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Connection {
+    /// A name of [`DRIVERS`] that drives this kind of device.
+    #[serde(default)]
+    pub driver: Option<String>,
+    /// The network address of the device's controller (`address:`), or a camera's device path
+    /// or address (`device:`).
+    #[serde(default)]
+    pub address: Option<String>,
+}
+
 /// A mobile base carrying arms.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Base {
     pub name: String,
     pub model: Option<String>,
+    /// Who makes it (the model's `vendor`).
+    #[serde(default)]
+    pub vendor: Option<String>,
     pub arms: Vec<String>,
     pub max_speed: Option<MillimetresPerSecond>,
+    /// Rated payload (the model's).
+    #[serde(default)]
+    pub payload: Option<Kilograms>,
     /// Typical position error at a waypoint and after docking (from the model).
     pub waypoint_accuracy: Option<Millimetres>,
     pub docking_accuracy: Option<Millimetres>,
+    #[serde(default)]
+    pub connection: Connection,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Arm {
     pub name: String,
     pub model: Option<String>,
+    /// Who makes it (the model's `vendor`).
+    #[serde(default)]
+    pub vendor: Option<String>,
     /// Axes: a 4-axis arm (`dof: 4`) cannot roll or pitch its tool.
     pub dof: Option<u32>,
     /// Work envelope: a sphere shell around the base origin.
@@ -195,6 +262,10 @@ pub struct Arm {
     /// Contact force limit: the cell's `max_force`, else 20 N.
     pub max_force: Newtons,
     pub payload: Option<Kilograms>,
+    /// Pose repeatability from the model's data sheet: how far apart repeated moves to one
+    /// target end (the figure a simulator's arm noise may take).
+    #[serde(default)]
+    pub repeatability: Option<Millimetres>,
     /// The arm base in `world` (or in the frame it names).
     pub mount: Option<Pose>,
     pub tool: Option<Tool>,
@@ -202,6 +273,8 @@ pub struct Arm {
     pub camera: Option<String>,
     /// Named joint or tool poses (`home`), in the arm's base frame.
     pub home: Option<Pose>,
+    #[serde(default)]
+    pub connection: Connection,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -230,6 +303,8 @@ pub struct Camera {
     pub mount: Option<Pose>,
     pub intrinsics: Option<String>,
     pub resolution: Option<(u32, u32)>,
+    #[serde(default)]
+    pub connection: Connection,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -237,6 +312,9 @@ pub struct Station {
     pub name: String,
     /// The instrument model it was declared from, if any.
     pub model: Option<String>,
+    /// Who makes the instrument (the model's `vendor`).
+    #[serde(default)]
+    pub vendor: Option<String>,
     /// The base's waypoint name for this station.
     pub dock: Option<String>,
     pub vl_marker: Option<u32>,
@@ -248,6 +326,8 @@ pub struct Station {
     pub handover: Option<Pose>,
     pub tolerance: Option<Tolerance>,
     pub actions: Vec<InstrumentAction>,
+    #[serde(default)]
+    pub connection: Connection,
 }
 
 impl Station {
@@ -389,4 +469,15 @@ pub struct Labware {
     pub footprint: Option<(Millimetres, Millimetres)>,
     pub height: Option<Millimetres>,
     pub wells: Option<u32>,
+    /// The grid of wells: rows (A, B, ...) along the width, columns (1, 2, ...) along the length.
+    #[serde(default)]
+    pub rows: Option<u32>,
+    #[serde(default)]
+    pub columns: Option<u32>,
+    /// Distance between neighbouring well centres, in rows and columns alike.
+    #[serde(default)]
+    pub well_pitch: Option<Millimetres>,
+    /// Centre of well A1 from the left and the top edge of the footprint.
+    #[serde(default)]
+    pub a1_offset: Option<(Millimetres, Millimetres)>,
 }

@@ -116,6 +116,20 @@ pub const CODES: &[CodeDoc] = &[
         "Make the declarations agree.",
     ),
     doc(
+        "E0113",
+        "unknown driver",
+        "A device's `driver:` names a driver labflow does not have, or one that drives another kind of device. The driver is how `labflow run` reaches the real arm, base, camera or instrument, so a name it cannot resolve would only fail when the run starts, with the cell half set up. The drivers labflow has are listed in one place (`labflow_cell::model::DRIVERS`): today `simulated`, the simulated lab of `labflow dry-run`, for every kind of device.",
+        "arm r1: ur5e { mount: pose() in world, driver: \"ur_rtde\" }",
+        "Use a driver the hint lists, or leave `driver:` out until labflow has one for the device.",
+    ),
+    doc(
+        "E0114",
+        "labware does not add up",
+        "A labware's grid of wells contradicts itself: `wells` is not `rows × columns`, or the centre of its last well in a row or column (well A1's `a1_offset` plus a `well_pitch` for every further column or row) lies beyond the footprint's length or width. Columns run along the footprint's length, rows along its width, as on an SLAS microplate.",
+        "labware plate { footprint: (127.76, 85.48) mm, wells: 95, rows: 8, columns: 12 }",
+        "Correct the figures from the labware's drawing.",
+    ),
+    doc(
         "E0201",
         "type mismatch",
         "A value of one type is used where another is needed: a text where a pose is expected, a station where an arm is named, a list where a count goes.",

@@ -112,6 +112,10 @@ pub struct KindSpec {
     pub entries: EntryKeys,
 }
 
+/// The `driver` field of every device kind.
+const DRIVER_DOC: &str = "The driver a run reaches the device through: a name labflow knows, such as `simulated` \
+                          (`labflow explain E0113` lists them).";
+
 const LENGTH: FieldTy = FieldTy::Quantity(Dim::LENGTH);
 const SPEED: FieldTy = FieldTy::Quantity(Dim::SPEED);
 const MASS: FieldTy = FieldTy::Quantity(Dim::MASS);
@@ -188,7 +192,7 @@ pub const BASE: KindSpec = KindSpec {
     fields: &[
         required("arms", FieldTy::RefList(Kind::Arm), "The arms mounted on the base."),
         field("max_speed", SPEED, "Driving speed limit."),
-        field("driver", FieldTy::Text, "Driver used by `labflow run`."),
+        field("driver", FieldTy::Text, DRIVER_DOC),
         field("address", FieldTy::Text, "Network address of the base's controller."),
     ],
     model: Some(ModelKind::BaseModel),
@@ -211,7 +215,7 @@ pub const ARM: KindSpec = KindSpec {
         field("max_force", FORCE, "Contact force limit for this cell."),
         field("payload", MASS, "Payload limit (overrides the model)."),
         field("home", FieldTy::Pose, "A safe pose to return to."),
-        field("driver", FieldTy::Text, "Driver used by `labflow run`."),
+        field("driver", FieldTy::Text, DRIVER_DOC),
         field("address", FieldTy::Text, "Network address of the arm's controller."),
     ],
     model: Some(ModelKind::ArmModel),
@@ -228,7 +232,7 @@ pub const CAMERA: KindSpec = KindSpec {
         field("mount", FieldTy::Pose, "The camera's pose in the frame it is on (the hand-eye transform)."),
         field("intrinsics", FieldTy::Text, "Calibration file with the intrinsics and distortion."),
         field("resolution", FieldTy::Resolution, "Image size in pixels, `(width, height)`."),
-        field("driver", FieldTy::Text, "Driver used by `labflow run`."),
+        field("driver", FieldTy::Text, DRIVER_DOC),
         field("device", FieldTy::Text, "Device path or address."),
     ],
     model: None,
@@ -247,7 +251,7 @@ pub const STATION: KindSpec = KindSpec {
         field("marker", FieldTy::Marker, "The fiducial marker on the instrument, for `using cv`."),
         field("handover", FieldTy::Pose, "Where the plate is placed and picked, in the instrument frame (`in inst`)."),
         field("tolerance", FieldTy::Tolerance, "How far a placed plate may be from the handover pose."),
-        field("driver", FieldTy::Text, "Driver used by `labflow run`."),
+        field("driver", FieldTy::Text, DRIVER_DOC),
         field("address", FieldTy::Text, "Network address of the instrument."),
     ],
     model: Some(ModelKind::Instrument),

@@ -2,7 +2,7 @@
 
 use super::contents::{Contents, FieldValue};
 use super::{fmt_quantity, LabBuilder};
-use crate::model;
+use crate::model::{self, DeviceKind};
 use crate::symbols::ModelItem;
 use labflow_cell::units::{Kilograms, Millimetres, MillimetresPerSecond, Newtons};
 use labflow_grammar::ast::Decl;
@@ -80,6 +80,7 @@ impl LabBuilder<'_> {
         model::Arm {
             name: decl.name.name.clone(),
             model: model.map(|i| i.name.clone()),
+            vendor: m.and_then(|m| m.text("vendor")),
             dof,
             reach: reach_value,
             min_reach,
@@ -91,6 +92,8 @@ impl LabBuilder<'_> {
             gripper,
             camera: c.reference("camera"),
             home: c.pose("home"),
+            repeatability: m.and_then(|m| m.quantity::<Millimetres>("repeatability")),
+            connection: self.connection(DeviceKind::Arm, decl, c, "address"),
         }
     }
 }

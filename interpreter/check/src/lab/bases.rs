@@ -2,9 +2,9 @@
 
 use super::contents::{Contents, FieldValue};
 use super::LabBuilder;
-use crate::model;
+use crate::model::{self, DeviceKind};
 use crate::symbols::ModelItem;
-use labflow_cell::units::{Millimetres, MillimetresPerSecond};
+use labflow_cell::units::{Kilograms, Millimetres, MillimetresPerSecond};
 use labflow_grammar::ast::Decl;
 use std::collections::HashMap;
 
@@ -17,10 +17,13 @@ impl LabBuilder<'_> {
         model::Base {
             name: decl.name.name.clone(),
             model: model.map(|i| i.name.clone()),
+            vendor: m.and_then(|m| m.text("vendor")),
             arms,
             max_speed: c.quantity::<MillimetresPerSecond>("max_speed").or_else(|| m.and_then(|m| m.quantity("max_speed"))),
             waypoint_accuracy: m.and_then(|m| m.quantity::<Millimetres>("waypoint_accuracy")),
             docking_accuracy: m.and_then(|m| m.quantity::<Millimetres>("docking_accuracy")),
+            payload: m.and_then(|m| m.quantity::<Kilograms>("payload")),
+            connection: self.connection(DeviceKind::Base, decl, c, "address"),
         }
     }
 

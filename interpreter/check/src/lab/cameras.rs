@@ -2,7 +2,7 @@
 
 use super::contents::{Contents, FieldValue};
 use super::{LabBuilder, ARUCO_DICTIONARIES};
-use crate::model::{self, Frame, Pose};
+use crate::model::{self, DeviceKind, Frame, Pose};
 use crate::symbols::Entity;
 use labflow_cell::units::Millimetres;
 use labflow_grammar::ast::{Decl, KeyKind};
@@ -28,7 +28,8 @@ impl LabBuilder<'_> {
                 );
             }
         }
-        model::Camera { name: name.clone(), on, mount, intrinsics: c.text("intrinsics"), resolution }
+        let connection = self.connection(DeviceKind::Camera, decl, c, "device");
+        model::Camera { name: name.clone(), on, mount, intrinsics: c.text("intrinsics"), resolution, connection }
     }
 
     /// A camera named by an arm's `camera:` field sits on that arm's tool, unless it says otherwise.

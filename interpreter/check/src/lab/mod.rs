@@ -10,6 +10,7 @@ mod arms;
 mod bases;
 mod cameras;
 mod contents;
+mod devices;
 mod models;
 mod read;
 mod scripts;

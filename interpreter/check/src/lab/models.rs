@@ -2,10 +2,10 @@
 //! `NAME: MODEL` references of lab declarations to them.
 
 use super::contents::Contents;
-use super::LabBuilder;
+use super::{fmt_quantity, LabBuilder};
 use crate::model;
 use crate::schema;
-use crate::symbols::Reference;
+use crate::symbols::{ModelItem, Reference};
 use crate::types::{Kind, ModelKind};
 use labflow_cell::units::Millimetres;
 use labflow_grammar::ast::Decl;
@@ -21,16 +21,77 @@ impl<'a> LabBuilder<'a> {
             let spec = schema::model_kind(item.kind);
             let contents = self.read_block(spec, &item.decl, item.module, None);
             if item.kind == ModelKind::Labware {
-                lab.labware.push(model::Labware {
-                    name: item.name.clone(),
-                    footprint: contents.pair::<Millimetres>("footprint"),
-                    height: contents.quantity::<Millimetres>("height"),
-                    wells: contents.count("wells").and_then(|n| u32::try_from(n).ok()),
-                });
+                lab.labware.push(self.labware(item, &contents));
             }
             model_fields.push(contents);
         }
         model_fields
+    }
+
+    /// A labware and its grid of wells, which must add up: `rows × columns` wells, every well
+    /// centre on the footprint.
+    fn labware(&mut self, item: &ModelItem, c: &Contents) -> model::Labware {
+        let count = |name: &str| c.count(name).and_then(|n| u32::try_from(n).ok());
+        let labware = model::Labware {
+            name: item.name.clone(),
+            footprint: c.pair::<Millimetres>("footprint"),
+            height: c.quantity::<Millimetres>("height"),
+            wells: count("wells"),
+            rows: count("rows"),
+            columns: count("columns"),
+            well_pitch: c.quantity::<Millimetres>("well_pitch"),
+            a1_offset: c.pair::<Millimetres>("a1_offset"),
+        };
+        let name = &item.name;
+        let at = |field: &str| c.span(field).unwrap_or(item.decl.name.span);
+        if let (Some(wells), Some(rows), Some(columns)) = (labware.wells, labware.rows, labware.columns) {
+            if u64::from(rows) * u64::from(columns) != u64::from(wells) {
+                self.diagnostics.push(
+                    Diagnostic::error(
+                        "E0114",
+                        format!(
+                            "`{name}` has {rows} rows of {columns} wells, which is {} wells, not {wells}",
+                            u64::from(rows) * u64::from(columns)
+                        ),
+                        at("wells"),
+                        "not rows × columns",
+                    )
+                    .with_label(at("rows"), "rows")
+                    .with_label(at("columns"), "columns"),
+                );
+            }
+        }
+        if let Some(pitch) = labware.well_pitch {
+            if pitch.get() <= 0.0 {
+                self.error("E0205", "the well pitch must be larger than zero", at("well_pitch"), "not positive");
+            }
+        }
+        // The centre of the last well of a row (of a column) is A1's plus a pitch per further
+        // column (row); it must stay on the footprint, whose length the columns run along.
+        if let (Some((length, width)), Some((left, top))) = (labware.footprint, labware.a1_offset) {
+            let pitch = labware.well_pitch.map_or(0.0, |p| p.get());
+            let extent = |first: Millimetres, wells: Option<u32>| first.get() + pitch * f64::from(wells.unwrap_or(1).saturating_sub(1));
+            for (reach, edge, side, of) in
+                [(extent(left, labware.columns), length, "left", "length"), (extent(top, labware.rows), width, "top", "width")]
+            {
+                if reach > edge.get() {
+                    self.diagnostics.push(
+                        Diagnostic::error(
+                            "E0114",
+                            format!(
+                                "the wells of `{name}` reach {} from its {side} edge, beyond its {of} of {}",
+                                fmt_quantity(Millimetres::new(reach)),
+                                fmt_quantity(edge)
+                            ),
+                            at("a1_offset"),
+                            "the wells leave the footprint",
+                        )
+                        .with_label(at("footprint"), "the footprint"),
+                    );
+                }
+            }
+        }
+        labware
     }
 
     /// The model a `NAME: MODEL` declaration names, as an index into the symbol table's models.

@@ -3,7 +3,7 @@
 use super::contents::{Contents, FieldValue};
 use super::{LabBuilder, LabNames};
 use crate::eval::Eval;
-use crate::model::{self, ActionRole, Frame, InstrumentAction, TouchFace, TouchPoints};
+use crate::model::{self, ActionRole, DeviceKind, Frame, InstrumentAction, TouchFace, TouchPoints};
 use crate::schema::FieldTy;
 use crate::symbols::ModelItem;
 use crate::types::{Ty, Value};
@@ -53,6 +53,7 @@ impl LabBuilder<'_> {
         model::Station {
             name,
             model: model.map(|i| i.name.clone()),
+            vendor: m.and_then(|m| m.text("vendor")),
             dock: c.text("dock"),
             vl_marker: c.count("vl_marker").and_then(|n| u32::try_from(n).ok()),
             at,
@@ -61,6 +62,7 @@ impl LabBuilder<'_> {
             handover,
             tolerance: c.tolerance("tolerance").or_else(|| m.and_then(|m| m.tolerance("tolerance"))),
             actions,
+            connection: self.connection(DeviceKind::Instrument, decl, c, "address"),
         }
     }
 
