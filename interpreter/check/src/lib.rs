@@ -110,10 +110,10 @@ impl Checked {
                     let expr = labflow_grammar::parse_expression(FileId(u32::MAX), text)
                         .map_err(|d| PlanError::BadParam { name: param.name.name.clone(), message: d.message })?;
                     evaluate_constant(&self.lab, &self.symbols, &expr)
-                        .map_err(|message| PlanError::BadParam { name: param.name.name.clone(), message })?
+                        .map_err(|e| PlanError::BadParam { name: param.name.name.clone(), message: e.to_string() })?
                 }
                 (None, Some(default)) => evaluate_constant(&self.lab, &self.symbols, default)
-                    .map_err(|message| PlanError::BadParam { name: param.name.name.clone(), message })?,
+                    .map_err(|e| PlanError::BadParam { name: param.name.name.clone(), message: e.to_string() })?,
                 (None, None) => {
                     return Err(PlanError::BadParam {
                         name: param.name.name.clone(),
@@ -124,10 +124,11 @@ impl Checked {
             if !typed.ty.fits(&ty) {
                 return Err(PlanError::BadParam { name: param.name.name.clone(), message: format!("expected a {ty}, got a {}", typed.ty) });
             }
-            let value = typed.value.as_ref().and_then(plan::param_value).ok_or_else(|| PlanError::BadParam {
-                name: param.name.name.clone(),
-                message: "the value must be known before the run".to_string(),
-            })?;
+            let value = typed
+                .value
+                .as_ref()
+                .and_then(plan::param_value)
+                .ok_or_else(|| PlanError::BadParam { name: param.name.name.clone(), message: ConstantError::NotConstant.to_string() })?;
             plan_params.push(plan::Param { name: param.name.name.clone(), ty: plan::type_name(&ty), value });
             values.insert(param.name.name.clone(), typed);
         }
@@ -165,17 +166,27 @@ impl Checked {
     }
 }
 
+/// Why a parameter's value is not a constant of its type.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+enum ConstantError {
+    /// The first diagnostic its evaluation reported, in its words.
+    #[error("{0}")]
+    Invalid(String),
+    #[error("the value must be known before the run")]
+    NotConstant,
+}
+
 /// Evaluates an expression that must be constant (a parameter value).
-fn evaluate_constant(lab: &model::Lab, symbols: &Symbols, expr: &labflow_grammar::ast::Expr) -> Result<types::Typed, String> {
+fn evaluate_constant(lab: &model::Lab, symbols: &Symbols, expr: &labflow_grammar::ast::Expr) -> Result<types::Typed, ConstantError> {
     let mut diagnostics = Vec::new();
     let mut references = Vec::new();
     let mut names = lab::LabNames { symbols, module: 0, station: None, references: &mut references };
     let typed = eval::Eval { lab, names: &mut names, diagnostics: &mut diagnostics, types: None }.expr(expr);
     if let Some(first) = diagnostics.first() {
-        return Err(first.message.clone());
+        return Err(ConstantError::Invalid(first.message.clone()));
     }
     if typed.value.is_none() {
-        return Err("the value must be known before the run".to_string());
+        return Err(ConstantError::NotConstant);
     }
     Ok(typed)
 }

@@ -344,14 +344,14 @@ fn plan_pose(p: &PoseValue) -> PlanPose {
 
 impl Plan {
     /// Reads a plan, refusing other formats.
-    pub fn from_json(text: &str) -> Result<Plan, String> {
-        let value: serde_json::Value = serde_json::from_str(text).map_err(|e| format!("not a plan: {e}"))?;
+    pub fn from_json(text: &str) -> Result<Plan, PlanReadError> {
+        let value: serde_json::Value = serde_json::from_str(text).map_err(PlanReadError::NotJson)?;
         match value.get("format").and_then(|f| f.as_str()) {
             Some(FORMAT) => {}
-            Some(other) => return Err(format!("this plan has format `{other}`; this labflow reads `{FORMAT}`")),
-            None => return Err("not a plan: it has no `format` field".to_string()),
+            Some(other) => return Err(PlanReadError::Format(other.to_string())),
+            None => return Err(PlanReadError::NoFormat),
         }
-        serde_json::from_value(value).map_err(|e| format!("not a valid plan: {e}"))
+        serde_json::from_value(value).map_err(PlanReadError::Invalid)
     }
 
     /// Every step, depth first.
@@ -414,54 +414,59 @@ impl StepKind {
     }
 }
 
+/// Why a text is not a plan this labflow can run.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanReadError {
+    #[error("not a plan: {0}")]
+    NotJson(serde_json::Error),
+    /// The plan's `format`, another than [`FORMAT`].
+    #[error("this plan has format `{0}`; this labflow reads `{FORMAT}`")]
+    Format(String),
+    #[error("not a plan: it has no `format` field")]
+    NoFormat,
+    #[error("not a valid plan: {0}")]
+    Invalid(serde_json::Error),
+}
+
 /// Why a plan could not be made.
-#[derive(Debug, PartialEq)]
+#[derive(Debug, PartialEq, thiserror::Error)]
 pub enum PlanError {
     /// The program has errors; the plan needs a clean check.
+    #[error("the program has {0} error{s}; fix them first", s = plural(*.0))]
     NotChecked(usize),
+    #[error("the file declares no protocol")]
     NoProtocol,
-    UnknownProtocol {
-        name: String,
-        available: Vec<String>,
-    },
+    #[error("no protocol `{name}`; the file has {}", .available.join(", "))]
+    UnknownProtocol { name: String, available: Vec<String> },
     /// Several protocols and none chosen.
+    #[error("the file has several protocols ({}); choose one with --protocol", .0.join(", "))]
     Ambiguous(Vec<String>),
-    UnknownParam {
-        name: String,
-        available: Vec<String>,
-    },
-    BadParam {
-        name: String,
-        message: String,
-    },
+    #[error("the protocol has no parameter `{name}`; {}", parameters(.available))]
+    UnknownParam { name: String, available: Vec<String> },
+    #[error("parameter `{name}`: {message}")]
+    BadParam { name: String, message: String },
     /// The checker gave up on the program (`E0003`) and the caller did not accept it unchecked.
+    #[error("the checker gave up on this program (E0003), so it is not checked; pass --allow-unchecked to plan it anyway")]
     Unchecked,
     /// With the parameter values given (or the defaults), the protocol has errors.
+    #[error("with these parameter values the protocol has {} error{}", .0.len(), plural(.0.len()))]
     Rejected(Vec<Diagnostic>),
 }
 
-impl std::fmt::Display for PlanError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            PlanError::NotChecked(n) => write!(f, "the program has {n} error{}; fix them first", if *n == 1 { "" } else { "s" }),
-            PlanError::NoProtocol => write!(f, "the file declares no protocol"),
-            PlanError::UnknownProtocol { name, available } => write!(f, "no protocol `{name}`; the file has {}", available.join(", ")),
-            PlanError::Ambiguous(names) => write!(f, "the file has several protocols ({}); choose one with --protocol", names.join(", ")),
-            PlanError::UnknownParam { name, available } => {
-                if available.is_empty() {
-                    write!(f, "the protocol has no parameter `{name}`; it takes none")
-                } else {
-                    write!(f, "the protocol has no parameter `{name}`; it has {}", available.join(", "))
-                }
-            }
-            PlanError::BadParam { name, message } => write!(f, "parameter `{name}`: {message}"),
-            PlanError::Unchecked => {
-                write!(f, "the checker gave up on this program (E0003), so it is not checked; pass --allow-unchecked to plan it anyway")
-            }
-            PlanError::Rejected(d) => {
-                write!(f, "with these parameter values the protocol has {} error{}", d.len(), if d.len() == 1 { "" } else { "s" })
-            }
-        }
+fn plural(n: usize) -> &'static str {
+    if n == 1 {
+        ""
+    } else {
+        "s"
+    }
+}
+
+/// "it takes none", or "it has a, b".
+fn parameters(available: &[String]) -> String {
+    if available.is_empty() {
+        "it takes none".to_string()
+    } else {
+        format!("it has {}", available.join(", "))
     }
 }
 

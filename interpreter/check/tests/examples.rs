@@ -1,7 +1,7 @@
 //! The example protocols check clean, compile to plans, and the plans survive serde unchanged.
 
 use labflow_check::loader::DiskFileSystem;
-use labflow_check::plan::{Plan, StepKind, FORMAT};
+use labflow_check::plan::{Plan, PlanReadError, StepKind, FORMAT};
 use labflow_check::{check_file, Checked};
 use std::path::Path;
 
@@ -41,7 +41,8 @@ fn a_plan_of_another_format_is_refused() {
     let plan = checked(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/qr_sort.lab")).plan(None, &[]).expect("plans");
     let text = serde_json::to_string(&plan).expect("serializes").replace(FORMAT, "labflow-plan/999");
     let error = Plan::from_json(&text).expect_err("refused");
-    assert!(error.contains("labflow-plan/999"), "{error}");
+    assert!(matches!(&error, PlanReadError::Format(found) if found == "labflow-plan/999"), "{error}");
+    assert_eq!(error.to_string(), format!("this plan has format `labflow-plan/999`; this labflow reads `{FORMAT}`"));
 }
 
 #[test]

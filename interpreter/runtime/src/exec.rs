@@ -331,7 +331,8 @@ impl<'a> Executor<'a> {
         for param in &plan.params {
             state.params.insert(param.name.clone(), from_plan(&param.value));
         }
-        let scripts = (!plan.scripts.is_empty()).then(|| ScriptRuntime::new(&plan.scripts, &plan.lab.script_limits, options.seed));
+        let scripts = (!plan.scripts.is_empty())
+            .then(|| ScriptRuntime::new(&plan.scripts, &plan.lab.script_limits, options.seed).map_err(|e| e.to_string()));
         let trace = options.trace.then(Arc::default);
         Executor { plan, devices, options, state: Mutex::new(state), start: tokio::time::Instant::now(), progress: None, scripts, trace }
     }

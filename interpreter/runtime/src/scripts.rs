@@ -11,5 +11,5 @@ use std::time::{Duration, Instant};
 /// time have passed since the call began.
 pub fn call(scripts: &ScriptRuntime, name: &str, args: &[RtValue]) -> Result<RtValue, String> {
     let deadline = Instant::now() + Duration::from_millis(scripts.limits().time_ms);
-    scripts.call(name, args, Arc::new(move || Instant::now() >= deadline))
+    scripts.call(name, args, Arc::new(move || Instant::now() >= deadline)).map_err(|e| e.to_string())
 }

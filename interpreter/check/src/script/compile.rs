@@ -5,7 +5,7 @@
 //! line and column Rhai reports, mapped through the generated header of an inline body.
 
 use super::sandbox::{self, KEYWORD_FUNCTIONS};
-use super::{ScriptRuntime, ScriptSet, ScriptSig, ScriptType, ScriptUnit};
+use super::{ScriptError, ScriptRuntime, ScriptSet, ScriptSig, ScriptType, ScriptUnit};
 use crate::check::Checker;
 use crate::loader::Loaded;
 use crate::model;
@@ -53,7 +53,7 @@ pub struct Scripts {
     /// Functions that call `random()`, directly or not: never run at check time.
     pub impure: HashSet<String>,
     /// Results of calls run at check time, by function and arguments (`None`: abandoned).
-    cache: Mutex<HashMap<String, Option<Result<RtValue, String>>>>,
+    cache: Mutex<HashMap<String, Option<Result<RtValue, ScriptError>>>>,
 }
 
 impl Scripts {
@@ -63,7 +63,7 @@ impl Scripts {
 
     /// Runs a call at check time, if the function is pure and everything compiled; the result
     /// is remembered, since the checker may evaluate one call many times.
-    pub fn run_constant(&self, name: &str, args: &[RtValue]) -> Option<Result<RtValue, String>> {
+    pub fn run_constant(&self, name: &str, args: &[RtValue]) -> Option<Result<RtValue, ScriptError>> {
         if self.impure.contains(name) {
             return None;
         }
@@ -281,9 +281,9 @@ pub fn compile(loaded: &Loaded, symbols: &Symbols, lab: &model::Lab, diagnostics
     if count_errors(diagnostics) == errors_before {
         match ScriptRuntime::new(&scripts.set, &lab.script_limits, 0) {
             Ok(runtime) => scripts.runtime = Some(Arc::new(runtime)),
-            Err(message) => {
+            Err(error) => {
                 let span = symbols.scripts.first().map(|s| s.def.name.span).unwrap_or_default();
-                diagnostics.push(Diagnostic::error("E0801", message, span, "does not compile"));
+                diagnostics.push(Diagnostic::error("E0801", error.to_string(), span, "does not compile"));
             }
         }
     }

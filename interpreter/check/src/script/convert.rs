@@ -7,21 +7,59 @@
 
 use super::sandbox::{Quantity, ScriptPose};
 use super::ScriptType;
+use crate::model::Frame;
 use crate::value::RtValue;
 use rhai::{Array, Dynamic, Map, FLOAT, INT};
 use std::collections::BTreeMap;
+
+/// Why a language value cannot be given to a script as the declared type.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ToScriptError {
+    #[error("the count {0} is too large for a script")]
+    CountTooLarge(u64),
+    /// The value in words, and the type declared.
+    #[error("{found} is not a {expected}")]
+    NotA { found: String, expected: ScriptType },
+}
+
+/// What a script gave instead of a value of the declared type, in words: the message reads
+/// "returned {this}, but its signature says ...".
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum FromScriptError {
+    /// Another kind of value, described by [`describe`].
+    #[error("{0}")]
+    Other(String),
+    #[error("{0}, a negative integer")]
+    Negative(i64),
+    #[error("{0}, which is not a finite number")]
+    NotFinite(f64),
+    #[error("{0}, an integer too large to be a number exactly")]
+    TooLarge(i64),
+    /// A quantity (in words) of another dimension (its name).
+    #[error("{quantity}, a {dimension}")]
+    OtherDimension { quantity: String, dimension: String },
+    /// A quantity (in words) that is infinite or not a number.
+    #[error("{0}, which is not finite")]
+    NotFiniteQuantity(String),
+    #[error("a pose in `{0}`")]
+    OtherFrame(Frame),
+    #[error("an array that cannot be read")]
+    Unreadable,
+    #[error("an array whose item {index} is {item}")]
+    Item { index: usize, item: Box<FromScriptError> },
+    #[error("a map whose entry \"{key}\" is {entry}")]
+    Entry { key: String, entry: Box<FromScriptError> },
+}
 
 /// The largest integer a float holds exactly.
 const EXACT_FLOAT: i64 = 1 << 53;
 
 /// A language value as the script sees it.
-pub fn to_script(value: &RtValue, ty: &ScriptType) -> Result<Dynamic, String> {
+pub fn to_script(value: &RtValue, ty: &ScriptType) -> Result<Dynamic, ToScriptError> {
     Ok(match (ty, value) {
         (ScriptType::Text, RtValue::Text(t)) => Dynamic::from(t.clone()),
         (ScriptType::Bool, RtValue::Bool(b)) => Dynamic::from_bool(*b),
-        (ScriptType::Count, RtValue::Count(n)) => {
-            Dynamic::from_int(INT::try_from(*n).map_err(|_| format!("the count {n} is too large for a script"))?)
-        }
+        (ScriptType::Count, RtValue::Count(n)) => Dynamic::from_int(INT::try_from(*n).map_err(|_| ToScriptError::CountTooLarge(*n))?),
         (ScriptType::Number, RtValue::Number(x)) => Dynamic::from_float(*x),
         (ScriptType::Number, RtValue::Count(n)) => Dynamic::from_float(*n as FLOAT),
         (ScriptType::Quantity { unit }, RtValue::Quantity { value, dim }) if super::dim_of(unit) == Some(*dim) => {
@@ -29,7 +67,7 @@ pub fn to_script(value: &RtValue, ty: &ScriptType) -> Result<Dynamic, String> {
         }
         (ScriptType::Pose { .. }, RtValue::Pose { pose, frame }) => Dynamic::from(ScriptPose { pose: *pose, frame: frame.clone() }),
         (ScriptType::List { item }, RtValue::List(items)) => {
-            let converted: Result<Array, String> = items.iter().map(|v| to_script(v, item)).collect();
+            let converted: Result<Array, ToScriptError> = items.iter().map(|v| to_script(v, item)).collect();
             Dynamic::from_array(converted?)
         }
         (ScriptType::Map { item }, RtValue::Map(entries)) => {
@@ -39,14 +77,14 @@ pub fn to_script(value: &RtValue, ty: &ScriptType) -> Result<Dynamic, String> {
             }
             Dynamic::from_map(map)
         }
-        (ty, value) => return Err(format!("{} is not a {ty}", value.describe())),
+        (ty, value) => return Err(ToScriptError::NotA { found: value.describe(), expected: ty.clone() }),
     })
 }
 
 /// A script's value as the language sees it, if it has the declared type. The error says what
 /// the script gave instead.
-pub fn from_script(value: Dynamic, ty: &ScriptType) -> Result<RtValue, String> {
-    let found = || describe(&value);
+pub fn from_script(value: Dynamic, ty: &ScriptType) -> Result<RtValue, FromScriptError> {
+    let found = || FromScriptError::Other(describe(&value));
     match ty {
         ScriptType::Text => match value.clone().into_immutable_string() {
             Ok(s) => Ok(RtValue::Text(s.to_string())),
@@ -55,20 +93,20 @@ pub fn from_script(value: Dynamic, ty: &ScriptType) -> Result<RtValue, String> {
         ScriptType::Bool => value.as_bool().map(RtValue::Bool).map_err(|_| found()),
         ScriptType::Count => match value.as_int() {
             Ok(n) if n >= 0 => Ok(RtValue::Count(n as u64)),
-            Ok(n) => Err(format!("{n}, a negative integer")),
+            Ok(n) => Err(FromScriptError::Negative(n)),
             Err(_) => Err(found()),
         },
         ScriptType::Number => match (value.as_float(), value.as_int()) {
             (Ok(x), _) if x.is_finite() => Ok(RtValue::Number(x)),
-            (Ok(x), _) => Err(format!("{x}, which is not a finite number")),
+            (Ok(x), _) => Err(FromScriptError::NotFinite(x)),
             (_, Ok(n)) if (-EXACT_FLOAT..=EXACT_FLOAT).contains(&n) => Ok(RtValue::Number(n as f64)),
-            (_, Ok(n)) => Err(format!("{n}, an integer too large to be a number exactly")),
+            (_, Ok(n)) => Err(FromScriptError::TooLarge(n)),
             _ => Err(found()),
         },
         ScriptType::Quantity { unit } => match value.clone().try_cast::<Quantity>() {
             Some(q) if Some(q.dim) == super::dim_of(unit) && q.value.is_finite() => Ok(RtValue::Quantity { value: q.value, dim: q.dim }),
-            Some(q) if q.value.is_finite() => Err(format!("{}, a {}", q.describe(), q.dim.name())),
-            Some(q) => Err(format!("{}, which is not finite", q.describe())),
+            Some(q) if q.value.is_finite() => Err(FromScriptError::OtherDimension { quantity: q.describe(), dimension: q.dim.name() }),
+            Some(q) => Err(FromScriptError::NotFiniteQuantity(q.describe())),
             None => Err(found()),
         },
         ScriptType::Pose { frame } => match value.clone().try_cast::<ScriptPose>() {
@@ -76,7 +114,7 @@ pub fn from_script(value: Dynamic, ty: &ScriptType) -> Result<RtValue, String> {
                 (_, None) => Ok(RtValue::Pose { pose: p.pose, frame: p.frame }),
                 (None, Some(want)) => Ok(RtValue::Pose { pose: p.pose, frame: Some(want.clone()) }),
                 (Some(have), Some(want)) if have == want => Ok(RtValue::Pose { pose: p.pose, frame: p.frame }),
-                (Some(have), Some(_)) => Err(format!("a pose in `{have}`")),
+                (Some(have), Some(_)) => Err(FromScriptError::OtherFrame(have.clone())),
             },
             None => Err(found()),
         },
@@ -84,10 +122,10 @@ pub fn from_script(value: Dynamic, ty: &ScriptType) -> Result<RtValue, String> {
             if !value.is_array() {
                 return Err(found());
             }
-            let items = value.into_array().map_err(|_| "an array that cannot be read".to_string())?;
+            let items = value.into_array().map_err(|_| FromScriptError::Unreadable)?;
             let mut out = Vec::with_capacity(items.len());
             for (i, v) in items.into_iter().enumerate() {
-                out.push(from_script(v, item).map_err(|e| format!("an array whose item {i} is {e}"))?);
+                out.push(from_script(v, item).map_err(|e| FromScriptError::Item { index: i, item: Box::new(e) })?);
             }
             Ok(RtValue::List(out))
         }
@@ -98,7 +136,7 @@ pub fn from_script(value: Dynamic, ty: &ScriptType) -> Result<RtValue, String> {
             let map = value.cast::<Map>();
             let mut out = BTreeMap::new();
             for (key, v) in map {
-                let converted = from_script(v, item).map_err(|e| format!("a map whose entry \"{key}\" is {e}"))?;
+                let converted = from_script(v, item).map_err(|e| FromScriptError::Entry { key: key.to_string(), entry: Box::new(e) })?;
                 out.insert(key.to_string(), converted);
             }
             Ok(RtValue::Map(out))

@@ -143,6 +143,29 @@ impl ScriptSet {
     }
 }
 
+/// Why a script function could not be compiled or called. Each message names the function (or
+/// the file) and says what went wrong, and where in its source when Rhai says.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ScriptError {
+    /// A source that does not compile (which the checker would have refused), at `FILE:LINE:COL`.
+    #[error("script at {at} does not compile: {message}")]
+    Compile { at: String, message: String },
+    #[error("no script function `{0}`")]
+    Unknown(String),
+    #[error("script `{name}` takes {expected} arguments, got {given}")]
+    Arity { name: String, expected: usize, given: usize },
+    #[error("script `{name}`, argument `{param}`: {error}")]
+    Argument { name: String, param: String, error: convert::ToScriptError },
+    /// The call stopped with an error; `detail` is `" at FILE:LINE:COL: MESSAGE"`.
+    #[error("script `{name}` failed{detail}")]
+    Failed { name: String, detail: String },
+    #[error("script `{name}` returned {found}, but its signature says {expected}")]
+    Returned { name: String, found: convert::FromScriptError, expected: ScriptType },
+    /// A run's call that ended without a value and without an error of its own.
+    #[error("script `{0}` was abandoned")]
+    Abandoned(String),
+}
+
 /// Script functions compiled and ready to call.
 pub struct ScriptRuntime {
     engine: Engine,
@@ -162,7 +185,7 @@ impl fmt::Debug for ScriptRuntime {
 
 impl ScriptRuntime {
     /// Compiles the set. Fails only on sources the checker would have refused.
-    pub fn new(set: &ScriptSet, limits: &ScriptLimits, seed: u64) -> Result<ScriptRuntime, String> {
+    pub fn new(set: &ScriptSet, limits: &ScriptLimits, seed: u64) -> Result<ScriptRuntime, ScriptError> {
         let (engine, shared) = sandbox::engine(limits, seed);
         let mut ast = AST::empty();
         let mut defined_in = HashMap::new();
@@ -170,7 +193,7 @@ impl ScriptRuntime {
             let compiled = engine.compile(&unit.source).map_err(|e| {
                 let (line, column) = (e.1.line().unwrap_or(1), e.1.position().unwrap_or(1));
                 let at = unit.file_position(line, column).map(|(l, c)| format!("{}:{l}:{c}", unit.file)).unwrap_or(unit.file.clone());
-                format!("script at {at} does not compile: {}", e.0)
+                ScriptError::Compile { at, message: e.0.to_string() }
             })?;
             for f in compiled.iter_functions() {
                 defined_in.insert(f.name.to_string(), index);
@@ -198,12 +221,12 @@ impl ScriptRuntime {
     /// `expired` says its time is up (the runtime's clock: this crate has none). Arguments and
     /// the result are checked against its signature; an error says which function, what went
     /// wrong and where in its source.
-    pub fn call(&self, name: &str, args: &[RtValue], expired: sandbox::Expired) -> Result<RtValue, String> {
+    pub fn call(&self, name: &str, args: &[RtValue], expired: sandbox::Expired) -> Result<RtValue, ScriptError> {
         let bounds = sandbox::Bounds { expired: Some(expired), budget: None };
         match self.call_with(name, args, bounds) {
             Ok(value) => Ok(value),
-            Err(CallFailure::Other(message)) => Err(message),
-            Err(CallFailure::OverBudget) => Err(format!("script `{name}` was abandoned")),
+            Err(CallFailure::Other(error)) => Err(error),
+            Err(CallFailure::OverBudget) => Err(ScriptError::Abandoned(name.to_string())),
         }
     }
 
@@ -211,22 +234,26 @@ impl ScriptRuntime {
     /// and within `budget` operations of work (Rhai's operations plus what builtins do over whole
     /// strings, arrays and maps, see [`bounded::Sizes::work`]). `None` when the budget ran out
     /// first, which says nothing about the script; the answer is the same on any machine.
-    pub fn call_at_check(&self, name: &str, args: &[RtValue], budget: u64) -> Option<Result<RtValue, String>> {
+    pub fn call_at_check(&self, name: &str, args: &[RtValue], budget: u64) -> Option<Result<RtValue, ScriptError>> {
         match self.call_with(name, args, sandbox::Bounds { expired: None, budget: Some(budget) }) {
             Ok(value) => Some(Ok(value)),
-            Err(CallFailure::Other(message)) => Some(Err(message)),
+            Err(CallFailure::Other(error)) => Some(Err(error)),
             Err(CallFailure::OverBudget) => None,
         }
     }
 
     fn call_with(&self, name: &str, args: &[RtValue], bounds: sandbox::Bounds) -> Result<RtValue, CallFailure> {
-        let sig = self.set.function(name).ok_or_else(|| format!("no script function `{name}`"))?;
+        let sig = self.set.function(name).ok_or_else(|| ScriptError::Unknown(name.to_string()))?;
         if args.len() != sig.params.len() {
-            return Err(format!("script `{name}` takes {} arguments, got {}", sig.params.len(), args.len()).into());
+            return Err(ScriptError::Arity { name: name.to_string(), expected: sig.params.len(), given: args.len() }.into());
         }
         let mut values = Vec::with_capacity(args.len());
         for (arg, (param, ty)) in args.iter().zip(&sig.params) {
-            values.push(convert::to_script(arg, ty).map_err(|e| format!("script `{name}`, argument `{param}`: {e}"))?);
+            values.push(convert::to_script(arg, ty).map_err(|error| ScriptError::Argument {
+                name: name.to_string(),
+                param: param.clone(),
+                error,
+            })?);
         }
         let options = rhai::CallFnOptions::new().eval_ast(false).rewind_scope(true);
         let result = sandbox::within(&self.limits, bounds, || {
@@ -240,11 +267,14 @@ impl ScriptRuntime {
             if matches!(innermost(&e), EvalAltResult::ErrorTerminated(v, _) if v.to_string() == sandbox::BUDGET_UP) {
                 CallFailure::OverBudget
             } else {
-                CallFailure::Other(format!("script `{name}` failed{}", self.explain(name, &e)))
+                CallFailure::Other(ScriptError::Failed { name: name.to_string(), detail: self.explain(name, &e) })
             }
         })?;
-        Ok(convert::from_script(value, &sig.ret)
-            .map_err(|found| format!("script `{name}` returned {found}, but its signature says {}", sig.ret))?)
+        Ok(convert::from_script(value, &sig.ret).map_err(|found| ScriptError::Returned {
+            name: name.to_string(),
+            found,
+            expected: sig.ret.clone(),
+        })?)
     }
 
     /// `" at FILE:LINE:COL: MESSAGE"` for a Rhai error, the position mapped to the source file.
@@ -325,16 +355,15 @@ pub fn thousands(n: u64) -> String {
     out
 }
 
-/// Why a call produced no value: the checker's budget ran out, or anything else (with the
-/// message).
+/// Why a call produced no value: the checker's budget ran out, or anything else.
 enum CallFailure {
     OverBudget,
-    Other(String),
+    Other(ScriptError),
 }
 
-impl From<String> for CallFailure {
-    fn from(message: String) -> CallFailure {
-        CallFailure::Other(message)
+impl From<ScriptError> for CallFailure {
+    fn from(error: ScriptError) -> CallFailure {
+        CallFailure::Other(error)
     }
 }
 

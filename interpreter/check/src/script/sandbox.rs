@@ -30,12 +30,22 @@ pub struct Quantity {
     pub dim: Dim,
 }
 
+/// Why a quantity cannot be given in a unit (`q.to("mm")` in a script).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum UnitError {
+    #[error("unknown unit \"{0}\"")]
+    Unknown(String),
+    /// The quantity's dimension (its name), and the unit of another.
+    #[error("a {dimension} cannot be given in {unit}")]
+    OtherDimension { dimension: String, unit: String },
+}
+
 impl Quantity {
     /// The value in `unit`, if the unit has this dimension.
-    pub fn to(self, unit: &str) -> Result<f64, String> {
-        let def = find_unit(unit).ok_or_else(|| format!("unknown unit \"{unit}\""))?;
+    pub fn to(self, unit: &str) -> Result<f64, UnitError> {
+        let def = find_unit(unit).ok_or_else(|| UnitError::Unknown(unit.to_string()))?;
         if def.dim != self.dim {
-            return Err(format!("a {} cannot be given in {unit}", self.dim.name()));
+            return Err(UnitError::OtherDimension { dimension: self.dim.name(), unit: unit.to_string() });
         }
         Ok(if def.radian { self.value.to_radians() } else { self.value * def.factor.1 as f64 / def.factor.0 as f64 })
     }
@@ -272,7 +282,7 @@ fn register_quantity(engine: &mut Engine) {
     }
     engine.register_fn("quantity", |x: INT, unit: &str| make(x as f64, unit));
     engine.register_fn("quantity", |x: FLOAT, unit: &str| make(x, unit));
-    engine.register_fn("to", |q: &mut Quantity, unit: &str| -> Fallible<FLOAT> { q.to(unit).or_else(fail) });
+    engine.register_fn("to", |q: &mut Quantity, unit: &str| -> Fallible<FLOAT> { q.to(unit).or_else(|e| fail(e.to_string())) });
     engine.register_get("value", |q: &mut Quantity| -> FLOAT { q.shown().0 });
     engine.register_get("unit", |q: &mut Quantity| -> String { q.shown().1 });
     engine.register_fn("to_string", |q: &mut Quantity| q.describe());
