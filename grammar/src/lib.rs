@@ -35,82 +35,29 @@ pub const MAX_COMPARED_CHARS: usize = 1_000;
 /// The most edits a suggestion may be away from the name, however long the name.
 pub const MAX_SUGGESTION_EDITS: usize = 8;
 
-/// How many cells of edit-distance matrices one [`did_you_mean`] may compute; past it the best
-/// candidate found so far is the answer.
+/// How much work one [`did_you_mean`] may do, in cells of edit-distance matrices (a distance of
+/// `n` and `m` characters costs `(n + 1) × (m + 1)`) and characters counted (`n + m` for the
+/// lower bound of a candidate); once the next step would go past it, the best candidate found so
+/// far is the answer.
 pub const SUGGESTION_BUDGET: usize = 4_000_000;
 
 /// Edit distance counting insertions, deletions, substitutions and swaps of neighbours (the
-/// optimal string alignment distance), so `rakc` is one edit from `rack`.
+/// optimal string alignment distance, `strsim::osa_distance`), so `rakc` is one edit from `rack`.
 pub fn edit_distance(a: &str, b: &str) -> usize {
-    let a: Vec<char> = a.chars().collect();
-    let b: Vec<char> = b.chars().collect();
-    let mut unbounded = usize::MAX;
-    banded_distance(&a, &b, usize::MAX, &mut unbounded).unwrap_or(usize::MAX)
+    strsim::osa_distance(a, b)
 }
 
 /// The edit distance of [`edit_distance`] if it is at most `limit`, `None` otherwise. Strings
-/// whose lengths differ by more than `limit` are refused before anything is computed; otherwise
-/// only the band of the matrix within `limit` of its diagonal is computed, and the computation
-/// stops once no cell can come back under the limit.
+/// whose lengths differ by more than `limit` are refused before any distance is computed.
 pub fn edit_distance_within(a: &str, b: &str, limit: usize) -> Option<usize> {
     if a.len().max(b.len()) > limit.saturating_add(a.len().min(b.len())).saturating_mul(4) {
         // Even counted in bytes the lengths are too far apart (a character is at most 4 bytes).
         return None;
     }
-    let a: Vec<char> = a.chars().collect();
-    let b: Vec<char> = b.chars().collect();
-    let mut unbounded = usize::MAX;
-    banded_distance(&a, &b, limit, &mut unbounded)
-}
-
-/// The banded optimal string alignment distance, counting every computed cell against `budget`
-/// (when it runs out, the budget is left at 0 and the answer is `None`). Memory is three rows of
-/// `b`'s length.
-fn banded_distance(a: &[char], b: &[char], limit: usize, budget: &mut usize) -> Option<usize> {
-    let (n, m) = (a.len(), b.len());
-    if n.abs_diff(m) > limit {
+    if a.chars().count().abs_diff(b.chars().count()) > limit {
         return None;
     }
-    const FAR: usize = usize::MAX / 4;
-    // Row `i` holds columns within `limit` of `i`; a cell outside its row's band reads as FAR.
-    let in_band = |i: usize, j: usize| j.saturating_add(limit) >= i && j <= i.saturating_add(limit);
-    let width = m + 1;
-    let mut rows = [vec![FAR; width], vec![FAR; width], vec![FAR; width]];
-    let read = |rows: &[Vec<usize>; 3], i: usize, j: usize| if in_band(i, j) { rows[i % 3][j] } else { FAR };
-    let mut previous_min = 0;
-    for i in 0..=n {
-        let low = i.saturating_sub(limit);
-        let high = i.saturating_add(limit).min(m);
-        let Some(left) = budget.checked_sub(high + 1 - low) else {
-            *budget = 0;
-            return None;
-        };
-        *budget = left;
-        let mut row_min = FAR;
-        for j in low..=high {
-            let value = if i == 0 {
-                j
-            } else if j == 0 {
-                i
-            } else {
-                let cost = usize::from(a[i - 1] != b[j - 1]);
-                let mut best = (read(&rows, i - 1, j) + 1).min(read(&rows, i, j - 1) + 1).min(read(&rows, i - 1, j - 1) + cost);
-                if i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1] {
-                    best = best.min(read(&rows, i - 2, j - 2) + 1);
-                }
-                best
-            };
-            rows[i % 3][j] = value;
-            row_min = row_min.min(value);
-        }
-        // Every later cell comes from this row, the one before (by a swap, at one edit more) or
-        // from cells of its own row to its left, so none can come back under the limit.
-        if row_min > limit && previous_min >= limit {
-            return None;
-        }
-        previous_min = row_min;
-    }
-    let distance = read(&rows, n, m);
+    let distance = strsim::osa_distance(a, b);
     (distance <= limit).then_some(distance)
 }
 
@@ -118,46 +65,95 @@ fn banded_distance(a: &[char], b: &[char], limit: usize, budget: &mut usize) -> 
 /// length, at least 1 and at most [`MAX_SUGGESTION_EDITS`]); ties go to the first in sort order.
 /// The search is bounded: names over [`MAX_COMPARED_CHARS`] characters are not compared,
 /// candidates whose length is too far from the name's are skipped before any work, and at most
-/// [`SUGGESTION_BUDGET`] matrix cells are computed.
+/// [`SUGGESTION_BUDGET`] of work is done. A candidate's distance is computed only when a lower
+/// bound of it (the letters one name has more of than the other, `Letters::difference`) is
+/// within reach, so most candidates cost a count of their letters, not a matrix.
 pub fn did_you_mean<'a>(name: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
     // A character is at most 4 bytes: the byte length bounds the character count from both sides.
     if name.len() > 4 * MAX_COMPARED_CHARS {
         return None;
     }
-    let name_chars: Vec<char> = name.chars().collect();
-    if name_chars.len() > MAX_COMPARED_CHARS {
+    let name_chars = name.chars().count();
+    if name_chars > MAX_COMPARED_CHARS {
         return None;
     }
-    let limit = (name_chars.len() / 3).clamp(1, MAX_SUGGESTION_EDITS);
+    let limit = (name_chars / 3).clamp(1, MAX_SUGGESTION_EDITS);
     let mut budget = SUGGESTION_BUDGET;
     let mut best: Option<(usize, &'a str)> = None;
-    let mut candidate_chars: Vec<char> = Vec::new();
+    let letters = Letters::of(name);
     for candidate in candidates {
-        if candidate == name || candidate.len() > 4 * MAX_COMPARED_CHARS || candidate.len() + limit < name_chars.len() {
+        if candidate == name || candidate.len() > 4 * MAX_COMPARED_CHARS || candidate.len() + limit < name_chars {
             continue;
         }
-        candidate_chars.clear();
-        candidate_chars.extend(candidate.chars());
-        if candidate_chars.len().abs_diff(name_chars.len()) > limit {
+        let candidate_chars = candidate.chars().count();
+        if candidate_chars.abs_diff(name_chars) > limit {
             continue;
         }
         // Only a candidate at most as far as the best so far can replace it.
         let bound = best.map_or(limit, |(d, _)| d);
-        if let Some(distance) = banded_distance(&name_chars, &candidate_chars, bound, &mut budget) {
-            if best.is_none_or(|(d, c)| (distance, candidate) < (d, c)) {
-                best = Some((distance, candidate));
-            }
+        let Some(left) = budget.checked_sub(name_chars + candidate_chars) else { break };
+        budget = left;
+        if letters.difference(candidate) > bound {
+            continue;
         }
-        if budget == 0 {
-            break;
+        // Both are at most MAX_COMPARED_CHARS long, so the product cannot overflow.
+        let cells = (name_chars + 1) * (candidate_chars + 1);
+        let Some(left) = budget.checked_sub(cells) else { break };
+        budget = left;
+        let distance = strsim::osa_distance(name, candidate);
+        if distance <= bound && best.is_none_or(|(d, c)| (distance, candidate) < (d, c)) {
+            best = Some((distance, candidate));
         }
     }
     best.map(|(_, c)| c)
 }
 
+/// How many letters of each kind a name has, to bound its edit distance from another from below.
+struct Letters {
+    ascii: [usize; 128],
+    other: std::collections::HashMap<char, usize>,
+}
+
+impl Letters {
+    fn of(name: &str) -> Letters {
+        let mut letters = Letters { ascii: [0; 128], other: std::collections::HashMap::new() };
+        for c in name.chars() {
+            match usize::try_from(u32::from(c)).ok().filter(|&i| i < 128) {
+                Some(i) => letters.ascii[i] += 1,
+                None => *letters.other.entry(c).or_default() += 1,
+            }
+        }
+        letters
+    }
+
+    /// A lower bound of [`edit_distance`]: the letters this name has more of than `other`, or
+    /// `other` more of than this one, whichever are more. An insertion, deletion or substitution
+    /// changes each count by at most one and a swap of neighbours changes neither, so no fewer
+    /// edits can turn one into the other.
+    fn difference(&self, other: &str) -> usize {
+        let theirs = Letters::of(other);
+        let (mut mine_more, mut theirs_more) = (0, 0);
+        for (a, b) in self.ascii.iter().zip(&theirs.ascii) {
+            mine_more += a.saturating_sub(*b);
+            theirs_more += b.saturating_sub(*a);
+        }
+        for (c, a) in &self.other {
+            mine_more += a.saturating_sub(theirs.other.get(c).copied().unwrap_or(0));
+        }
+        for (c, b) in &theirs.other {
+            theirs_more += b.saturating_sub(self.other.get(c).copied().unwrap_or(0));
+        }
+        mine_more.max(theirs_more)
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::{did_you_mean, edit_distance, edit_distance_within};
+    use super::{did_you_mean, edit_distance, edit_distance_within, Letters};
+
+    fn letter_difference(a: &str, b: &str) -> usize {
+        Letters::of(a).difference(b)
+    }
 
     #[test]
     fn distances_count_swaps_as_one_edit() {
@@ -199,7 +195,7 @@ mod tests {
         assert_eq!(did_you_mean("ab", ["ax", "aa"]), Some("aa"));
     }
 
-    /// The textbook full-matrix distance, to check the banded one against.
+    /// The textbook full-matrix distance, to check the library's against.
     fn reference(a: &str, b: &str) -> usize {
         let (a, b): (Vec<char>, Vec<char>) = (a.chars().collect(), b.chars().collect());
         let mut d = vec![vec![0usize; b.len() + 1]; a.len() + 1];
@@ -222,7 +218,7 @@ mod tests {
     }
 
     #[test]
-    fn the_banded_distance_is_the_full_one_within_its_limit() {
+    fn the_bounded_distance_is_the_full_one_within_its_limit() {
         let words =
             ["", "a", "ab", "ba", "abc", "acb", "rack", "rakc", "kitten", "sitting", "pipetting", "pipeting", "ééa", "aéé", "xyzzy"];
         for a in words {
@@ -243,5 +239,49 @@ mod tests {
         // Two names one edit apart, but far over the compared length: no suggestion.
         assert_eq!(did_you_mean(&near, [name.as_str()]), None);
         assert_eq!(edit_distance_within(&name, "a", 5), None);
+    }
+
+    #[test]
+    fn the_letter_difference_never_exceeds_the_distance() {
+        let words =
+            ["", "a", "ab", "ba", "abc", "acb", "rack", "rakc", "kitten", "sitting", "pipetting", "pipeting", "ééa", "aéé", "xyzzy"];
+        for a in words {
+            for b in words {
+                assert!(letter_difference(a, b) <= reference(a, b), "{a} / {b}");
+            }
+        }
+        // `kitten` has k, e, n where `sitting` has s, i, g, and one letter fewer: three.
+        assert_eq!(letter_difference("kitten", "sitting"), 3);
+        // The same letters in another order: nothing to count, though the distance is 2.
+        assert_eq!((letter_difference("abcd", "badc"), edit_distance("abcd", "badc")), (0, 2));
+    }
+
+    #[test]
+    fn the_budget_stops_the_search() {
+        use super::{MAX_COMPARED_CHARS, SUGGESTION_BUDGET};
+        // A name of the longest compared length, and candidates with its very letters in another
+        // order (no lower bound rules them out, so each costs its count, 2,000, and its matrix,
+        // 1,001 × 1,001 = 1,002,001): the budget of 4,000,000 pays for three and not a fourth.
+        let half = MAX_COMPARED_CHARS / 2;
+        let name = format!("{}{}", "a".repeat(half), "b".repeat(half));
+        let near = format!("{}{}c", "a".repeat(half), "b".repeat(half - 1));
+        let far = "ab".repeat(half);
+        let each = 2 * MAX_COMPARED_CHARS + (MAX_COMPARED_CHARS + 1) * (MAX_COMPARED_CHARS + 1);
+        assert!(3 * each <= SUGGESTION_BUDGET);
+        assert!(4 * each > SUGGESTION_BUDGET);
+        assert!(edit_distance(&name, &far) > 8);
+        let mut third = vec![far.as_str(); 2];
+        third.push(near.as_str());
+        assert_eq!(did_you_mean(&name, third), Some(near.as_str()));
+        // The fourth distance is never computed: the search gives up and suggests nothing.
+        let mut fourth = vec![far.as_str(); 3];
+        fourth.push(near.as_str());
+        assert_eq!(did_you_mean(&name, fourth), None);
+        // Candidates a count rules out cost no matrix: a thousand of them leave the budget for the
+        // near one (1,000 × 2,000 + 1,004,001 is under 4,000,000).
+        let other = "c".repeat(MAX_COMPARED_CHARS);
+        let mut many = vec![other.as_str(); 1000];
+        many.push(near.as_str());
+        assert_eq!(did_you_mean(&name, many), Some(near.as_str()));
     }
 }
