@@ -20,7 +20,7 @@ pub const CODES: &[CodeDoc] = &[
     doc(
         "E0001",
         "syntax error",
-        "The text does not follow the grammar. Parsing stops at the first such place, so fix it and check again to see what else there is. A unit must be on the line of its number: a block comment may stand between them on that line (`5 /* a note */ mm`), but a unit after a line break (or after a `//` comment, which ends the line) is read as a name of its own and refused there.",
+        "The text does not follow the grammar. Parsing stops at the first such place, so fix it and check again to see what else there is. A unit must be on the line of its number: a block comment may stand between them on that line (`5 /* a note */ mm`), but a unit after a line break (or after a `//` comment, which ends the line) is read as a name of its own and refused there. A text with a NUL byte anywhere is not text at all: it is refused at the first one, before parsing.",
         "protocol p() { pick plate from rack wth r2 }",
         "Write what the message expects at the marked place; a keyword that is nearly right is suggested. Put a unit on its number's line.",
     ),

@@ -228,11 +228,22 @@ impl Loader<'_> {
         let display = if is_std { format!("std/{}.lab", name.trim_start_matches("std::").replace("::", "/")) } else { name.clone() };
         let file = self.loaded.sources.add(SourceFile::new(display, text, origin));
         let text = self.loaded.sources.get(file).map(|f| f.text.as_str()).unwrap_or("");
-        let ast = match labflow_grammar::parse(file, text) {
-            Ok(module) => Some(module),
-            Err(diagnostic) => {
-                self.loaded.diagnostics.push(*diagnostic);
-                None
+        // A text handed over directly (an editor's buffer) is held to what `read_source` holds
+        // a file to: a NUL byte means it is not text, and it is said so at the first one.
+        let ast = if let Some(at) = text.find('\0') {
+            let span = Span::new(file, at, at + 1);
+            self.loaded.diagnostics.push(
+                Diagnostic::error("E0001", format!("the file contains a NUL byte (at offset {at}), so it is not text"), span, "a NUL byte")
+                    .with_hint("a protocol is UTF-8 text; was a binary file opened?"),
+            );
+            None
+        } else {
+            match labflow_grammar::parse(file, text) {
+                Ok(module) => Some(module),
+                Err(diagnostic) => {
+                    self.loaded.diagnostics.push(*diagnostic);
+                    None
+                }
             }
         };
         let index = self.loaded.modules.len();
