@@ -10,7 +10,6 @@ use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use std::time::Instant;
 
 const TIP_RADIUS: f64 = 5.0;
 
@@ -337,14 +336,30 @@ fn predicted_error_is_small_for_the_example_and_large_for_a_cramped_layout() {
 }
 
 #[test]
-fn prediction_is_quick() {
+fn prediction_is_zero_without_noise_and_scales_with_it() {
     let layout = example_layout();
-    let start = Instant::now();
-    let prediction = predict_handover_error(&layout, TIP_RADIUS, &handover(), 0.1, 200, 5).unwrap();
-    let elapsed = start.elapsed();
-    // The figure is reported, not asserted: test builds are not release builds and CI machines vary.
-    eprintln!("200-sample prediction took {:.2} ms ({prediction:?})", elapsed.as_secs_f64() * 1e3);
-    assert!(prediction.position_95.is_finite());
+    // Without contact noise every sample fits the ideal touches, which give the true pose: the
+    // predicted error is zero but for rounding.
+    let exact = predict_handover_error(&layout, TIP_RADIUS, &handover(), 0.0, 200, 5).unwrap();
+    assert!(exact.position_95 < 1e-9 && exact.angle_95 < 1e-9, "{exact:?}");
+    // The same seed draws the same standard normal deviates, and N(0, σ²) scales them by σ: at
+    // 2σ every touch moves exactly twice as far. The least-squares fit is linear in the touches
+    // to first order, so every sample's error, and the 95th percentile of them, doubles; the
+    // second-order terms are of relative size σ over the layout's 40 mm baseline (0.5 % at
+    // 0.2 mm), well inside the 3 % allowed here.
+    let one = predict_handover_error(&layout, TIP_RADIUS, &handover(), 0.1, 200, 5).unwrap();
+    let two = predict_handover_error(&layout, TIP_RADIUS, &handover(), 0.2, 200, 5).unwrap();
+    assert!(one.position_95 > 0.0 && one.angle_95 > 0.0, "{one:?}");
+    let position = two.position_95 / one.position_95;
+    let angle = two.angle_95 / one.angle_95;
+    assert!((position - 2.0).abs() < 0.06, "position error ×{position} for twice the noise ({one:?}, {two:?})");
+    assert!((angle - 2.0).abs() < 0.06, "angle error ×{angle} for twice the noise ({one:?}, {two:?})");
+    // Twice as many samples do not change what is predicted beyond sampling error (the seeded
+    // figures differ, but the 95th percentile of 400 and of 200 draws of one distribution stay
+    // within a fifth of each other).
+    let more = predict_handover_error(&layout, TIP_RADIUS, &handover(), 0.1, 400, 6).unwrap();
+    assert_eq!(more.samples, 400);
+    assert!((more.position_95 / one.position_95 - 1.0).abs() < 0.2, "{one:?} vs {more:?}");
 }
 
 // 5. Rotation-aware averaging.
