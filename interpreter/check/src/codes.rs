@@ -20,7 +20,7 @@ pub const CODES: &[CodeDoc] = &[
     doc(
         "E0001",
         "syntax error",
-        "The text does not follow the grammar. Parsing stops at the first such place, so fix it and check again to see what else there is. A unit must be on the line of its number: a block comment may stand between them on that line (`5 /* a note */ mm`), but a unit after a line break (or after a `//` comment, which ends the line) is read as a name of its own and refused there.",
+        "The text does not follow the grammar. Parsing stops at the first such place, so fix it and check again to see what else there is. A unit must be on the line of its number: a block comment may stand between them on that line (`5 /* a note */ mm`), but a unit after a line break (or after a `//` comment, which ends the line) is read as a name of its own and refused there. A text with a NUL byte anywhere is not text at all: it is refused at the first one, before parsing.",
         "protocol p() { pick plate from rack wth r2 }",
         "Write what the message expects at the marked place; a keyword that is nearly right is suggested. Put a unit on its number's line.",
     ),
@@ -114,6 +114,20 @@ pub const CODES: &[CodeDoc] = &[
         "Two declarations say incompatible things: a camera carried by an arm but declared on another frame, an arm on two bases, two actions in one role, two mobile bases.",
         "arm r1 { camera: wrist }\ncamera wrist { on: r2.tool }",
         "Make the declarations agree.",
+    ),
+    doc(
+        "E0113",
+        "unknown driver",
+        "A device's `driver:` names a driver labflow does not have, or one that drives another kind of device. The driver is how `labflow run` reaches the real arm, base, camera or instrument, so a name it cannot resolve would only fail when the run starts, with the cell half set up. The drivers labflow has are listed in one place (`labflow_cell::model::DRIVERS`): today `simulated`, the simulated lab of `labflow dry-run`, for every kind of device.",
+        "arm r1: ur5e { mount: pose() in world, driver: \"ur_rtde\" }",
+        "Use a driver the hint lists, or leave `driver:` out until labflow has one for the device.",
+    ),
+    doc(
+        "E0114",
+        "labware does not add up",
+        "A labware's grid of wells contradicts itself: `wells` is not `rows × columns`, or the centre of its last well in a row or column (well A1's `a1_offset` plus a `well_pitch` for every further column or row) lies beyond the footprint's length or width. Columns run along the footprint's length, rows along its width, as on an SLAS microplate.",
+        "labware plate { footprint: (127.76, 85.48) mm, wells: 95, rows: 8, columns: 12 }",
+        "Correct the figures from the labware's drawing.",
     ),
     doc(
         "E0201",

@@ -61,17 +61,11 @@ impl RtValue {
             }
             RtValue::Pose { pose, frame } => {
                 let t = pose.translation.vector;
-                let (r, p, y) = labflow_cell::pose::rpy_of(&pose.rotation);
-                let (r, p, y) = (r.get().to_radians(), p.get().to_radians(), y.get().to_radians());
+                let [r, p, y] = rpy_degrees(&pose.rotation);
                 let frame = frame.as_ref().map(|f| format!(" in {f}")).unwrap_or_default();
                 format!(
                     "pose(x: {:.2} mm, y: {:.2} mm, z: {:.2} mm, roll: {:.2} deg, pitch: {:.2} deg, yaw: {:.2} deg){frame}",
-                    t.x,
-                    t.y,
-                    t.z,
-                    r.to_degrees(),
-                    p.to_degrees(),
-                    y.to_degrees()
+                    t.x, t.y, t.z, r, p, y
                 )
             }
             RtValue::Point { point, frame } => {
@@ -147,6 +141,12 @@ pub fn isometry(x: f64, y: f64, z: f64, roll: f64, pitch: f64, yaw: f64) -> Isom
         Degrees::new(pitch),
         Degrees::new(yaw),
     )
+}
+
+/// Roll, pitch and yaw in degrees, by the one convention (`labflow_cell::pose::rpy_of`).
+pub fn rpy_degrees(rotation: &nalgebra::UnitQuaternion<f64>) -> [f64; 3] {
+    let (roll, pitch, yaw) = labflow_cell::pose::rpy_of(rotation);
+    [roll.get(), pitch.get(), yaw.get()]
 }
 
 /// An offset as the values carry it (x, y, z in mm, roll, pitch, yaw in degrees), times `sign`.

@@ -23,7 +23,7 @@ pub enum ScriptError {
 
 /// Compiles a plan's script functions for a run, `random()` seeded by `seed`.
 pub fn compile(set: &ScriptSet, limits: &ScriptLimits, seed: u64) -> Result<ScriptRuntime, ScriptError> {
-    ScriptRuntime::new(set, limits, seed).map_err(ScriptError::Compile)
+    ScriptRuntime::new(set, limits, seed).map_err(|error| ScriptError::Compile(error.to_string()))
 }
 
 /// Calls a script function as a run does: under the lab's limits, stopped once `time_ms` of wall
@@ -32,5 +32,5 @@ pub fn call(scripts: &ScriptRuntime, name: &str, args: &[RtValue]) -> Result<RtV
     let deadline = Instant::now() + Duration::from_millis(scripts.limits().time_ms);
     scripts
         .call(name, args, Arc::new(move || Instant::now() >= deadline))
-        .map_err(|message| ScriptError::Call { function: name.to_string(), message })
+        .map_err(|error| ScriptError::Call { function: name.to_string(), message: error.to_string() })
 }

@@ -30,12 +30,22 @@ pub struct Quantity {
     pub dim: Dim,
 }
 
+/// Why a quantity cannot be given in a unit (`q.to("mm")` in a script).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum UnitError {
+    #[error("unknown unit \"{0}\"")]
+    Unknown(String),
+    /// The quantity's dimension (its name), and the unit of another.
+    #[error("a {dimension} cannot be given in {unit}")]
+    OtherDimension { dimension: String, unit: String },
+}
+
 impl Quantity {
     /// The value in `unit`, if the unit has this dimension.
-    pub fn to(self, unit: &str) -> Result<f64, String> {
-        let def = find_unit(unit).ok_or_else(|| format!("unknown unit \"{unit}\""))?;
+    pub fn to(self, unit: &str) -> Result<f64, UnitError> {
+        let def = find_unit(unit).ok_or_else(|| UnitError::Unknown(unit.to_string()))?;
         if def.dim != self.dim {
-            return Err(format!("a {} cannot be given in {unit}", self.dim.name()));
+            return Err(UnitError::OtherDimension { dimension: self.dim.name(), unit: unit.to_string() });
         }
         Ok(if def.radian { self.value.to_radians() } else { self.value * def.factor.1 as f64 / def.factor.0 as f64 })
     }
@@ -62,16 +72,16 @@ pub struct ScriptPose {
 impl ScriptPose {
     pub fn describe(&self) -> String {
         let t = self.pose.translation.vector;
-        let (r, p, y) = self.pose.rotation.euler_angles();
+        let [r, p, y] = crate::value::rpy_degrees(&self.pose.rotation);
         let frame = self.frame.as_ref().map(|f| format!(" in {f}")).unwrap_or_default();
         format!(
             "pose(x: {} mm, y: {} mm, z: {} mm, roll: {} deg, pitch: {} deg, yaw: {} deg){frame}",
             fmt(t.x),
             fmt(t.y),
             fmt(t.z),
-            fmt(r.to_degrees()),
-            fmt(p.to_degrees()),
-            fmt(y.to_degrees())
+            fmt(r),
+            fmt(p),
+            fmt(y)
         )
     }
 }
@@ -272,7 +282,7 @@ fn register_quantity(engine: &mut Engine) {
     }
     engine.register_fn("quantity", |x: INT, unit: &str| make(x as f64, unit));
     engine.register_fn("quantity", |x: FLOAT, unit: &str| make(x, unit));
-    engine.register_fn("to", |q: &mut Quantity, unit: &str| -> Fallible<FLOAT> { q.to(unit).or_else(fail) });
+    engine.register_fn("to", |q: &mut Quantity, unit: &str| -> Fallible<FLOAT> { q.to(unit).or_else(|e| fail(e.to_string())) });
     engine.register_get("value", |q: &mut Quantity| -> FLOAT { q.shown().0 });
     engine.register_get("unit", |q: &mut Quantity| -> String { q.shown().1 });
     engine.register_fn("to_string", |q: &mut Quantity| q.describe());
@@ -353,9 +363,9 @@ fn register_pose(engine: &mut Engine) {
         engine.register_get(name, move |p: &mut ScriptPose| Quantity { value: p.pose.translation.vector[axis], dim: Dim::LENGTH });
     }
     for (name, axis) in [("roll", 0usize), ("pitch", 1), ("yaw", 2)] {
-        engine.register_get(name, move |p: &mut ScriptPose| {
-            let (r, pi, y) = p.pose.rotation.euler_angles();
-            Quantity { value: [r, pi, y][axis].to_degrees(), dim: Dim::ANGLE }
+        engine.register_get(name, move |p: &mut ScriptPose| Quantity {
+            value: crate::value::rpy_degrees(&p.pose.rotation)[axis],
+            dim: Dim::ANGLE,
         });
     }
     engine.register_get("frame", |p: &mut ScriptPose| -> String { p.frame.as_ref().map(|f| f.to_string()).unwrap_or_default() });
