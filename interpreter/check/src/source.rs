@@ -1,6 +1,7 @@
 //! The files of one program: their names, texts and line tables.
 
 use labflow_grammar::{lines, FileId, Span};
+use line_index::{LineCol, LineIndex, TextSize};
 use serde::Serialize;
 
 #[derive(Clone, Debug)]
@@ -10,76 +11,64 @@ pub struct SourceFile {
     pub text: String,
     /// Where the file came from, used to resolve its relative imports. `None` for the stdlib.
     pub origin: Option<std::path::PathBuf>,
-    line_starts: Vec<usize>,
+    /// The line table (the `line-index` crate's, over the text as stored: every line break is
+    /// a `\n` there, so its lines are the language's).
+    lines: LineIndex,
 }
 
 impl SourceFile {
     /// A file with its line table. `\n`, `\r\n` and a lone `\r` each end a line; a lone `\r`
     /// is stored as `\n` (the same byte, so every offset is the original text's), so that what
-    /// reads the text later (script bodies compiled by Rhai, the renderer) sees the same lines.
+    /// reads the text later (script bodies compiled by Rhai, the renderer, the line table) sees
+    /// the same lines.
     pub fn new(name: impl Into<String>, text: impl Into<String>, origin: Option<std::path::PathBuf>) -> SourceFile {
         let mut text = text.into();
         if let std::borrow::Cow::Owned(fixed) = lines::lone_cr_to_lf(&text) {
             text = fixed;
         }
-        let line_starts = lines::line_starts(&text);
-        SourceFile { name: name.into(), text, origin, line_starts }
+        // The crate counts in `u32`; loaded files are far smaller (4 MiB), and a longer text
+        // is indexed as far as it can be, positions past that clamping to its end.
+        let mut indexed = text.len().min(u32::MAX as usize - 1);
+        while !text.is_char_boundary(indexed) {
+            indexed -= 1;
+        }
+        let lines = LineIndex::new(&text[..indexed]);
+        SourceFile { name: name.into(), text, origin, lines }
+    }
+
+    fn indexed_len(&self) -> usize {
+        u32::from(self.lines.len()) as usize
+    }
+
+    /// The start and end (before its break) of a zero-based line.
+    fn line_range(&self, line: usize) -> Option<(usize, usize)> {
+        let range = self.lines.line(u32::try_from(line).ok()?)?;
+        let (start, end) = (u32::from(range.start()) as usize, u32::from(range.end()) as usize);
+        let content = self.text[start..end].trim_end_matches('\n').trim_end_matches('\r');
+        Some((start, start + content.len()))
     }
 
     /// Zero-based line and column (in characters) of a byte offset.
     pub fn line_col(&self, offset: usize) -> (usize, usize) {
-        let offset = offset.min(self.text.len());
-        let line = match self.line_starts.binary_search(&offset) {
-            Ok(line) => line,
-            Err(next) => next.saturating_sub(1),
-        };
-        let start = self.line_starts.get(line).copied().unwrap_or(0);
-        let column = self.text.get(start..offset).map(|s| s.chars().count()).unwrap_or(0);
-        (line, column)
+        let mut offset = offset.min(self.indexed_len());
+        while !self.text.is_char_boundary(offset) {
+            offset -= 1;
+        }
+        let size = TextSize::try_from(offset).unwrap_or_else(|_| self.lines.len());
+        let Some(LineCol { line, col }) = self.lines.try_line_col(size) else { return (0, 0) };
+        let start = offset - col as usize;
+        (line as usize, self.text[start..offset].chars().count())
     }
 
-    /// Byte offset of a zero-based line and character column (clamped to the text).
+    /// Byte offset of a zero-based line and character column (clamped to the line and the text).
     pub fn offset(&self, line: usize, column: usize) -> usize {
-        let Some(&start) = self.line_starts.get(line) else {
-            return self.text.len();
-        };
-        let line_end = lines::line_end(&self.text, start) - start;
-        let line_text = &self.text[start..];
-        let byte = line_text[..line_end].char_indices().nth(column).map(|(i, _)| i).unwrap_or(line_end);
+        let Some((start, end)) = self.line_range(line) else { return self.text.len() };
+        let byte = self.text[start..end].char_indices().nth(column).map(|(i, _)| i).unwrap_or(end - start);
         start + byte
     }
 
     pub fn line_count(&self) -> usize {
-        self.line_starts.len()
-    }
-
-    /// Zero-based line and column in UTF-16 code units (what editors count) of a byte offset.
-    pub fn utf16_position(&self, offset: usize) -> (usize, usize) {
-        let offset = offset.min(self.text.len());
-        let line = match self.line_starts.binary_search(&offset) {
-            Ok(line) => line,
-            Err(next) => next.saturating_sub(1),
-        };
-        let start = self.line_starts.get(line).copied().unwrap_or(0);
-        let column = self.text.get(start..offset).map(|s| s.encode_utf16().count()).unwrap_or(0);
-        (line, column)
-    }
-
-    /// The byte offset of a zero-based line and UTF-16 column, clamped to the line and the text.
-    pub fn utf16_offset(&self, line: usize, column: usize) -> usize {
-        let Some(&start) = self.line_starts.get(line) else {
-            return self.text.len();
-        };
-        let rest = &self.text[start..];
-        let line_end = lines::line_end(&self.text, start) - start;
-        let mut units = 0;
-        for (i, c) in rest[..line_end].char_indices() {
-            if units >= column {
-                return start + i;
-            }
-            units += c.len_utf16();
-        }
-        start + line_end
+        self.lines.line_col(self.lines.len()).line as usize + 1
     }
 }
 
