@@ -5,7 +5,7 @@ CARGO ?= cargo
 LABFLOW := target/release/labflow
 EXAMPLES := protocols/cmc.lab protocols/qr_sort.lab protocols/scanner_pick.lab
 
-.PHONY: all deps build demo test unit lint editor bench fuzz soundness clean
+.PHONY: all deps build demo test unit lint lean editor bench fuzz soundness clean
 
 all: build
 
@@ -43,8 +43,12 @@ unit:
 lint:
 	$(CARGO) fmt --all --check
 	$(CARGO) clippy --workspace --all-targets --locked -- -D warnings
-	# `check`, `plan`, `fmt`, `explain` and `lsp` build without the runtime (no tokio, simulator
-	# or OpenCV): the command without its default `runtime` feature.
+
+# `check`, `plan`, `fmt`, `explain` and `lsp` build without the runtime (no tokio, simulator or
+# OpenCV): the command without its default `runtime` feature. Not in `make test`: a second feature
+# set rebuilds most dependencies (about 1.5 minutes); the checking crate's own purity is tested
+# in the suite (interpreter/check/tests/purity.rs).
+lean:
 	$(CARGO) clippy -p labflow --no-default-features --bins --locked -- -D warnings
 
 bench: deps
