@@ -1,8 +1,8 @@
 //! What each step reads and what it changes: the resources a step claims.
 //!
 //! The executor runs two steps of a block at once only when neither changes a resource the other
-//! reads or changes (see the runtime's `exec::schedule::conflicts`), so a step must claim every resource whose state it
-//! depends on, not only the device it drives. Here is where that is worked out, once, for every
+//! reads or changes (see the runtime's `exec::schedule::conflicts`), so a step must claim every
+//! resource whose state it depends on, not only the device it drives. Here is where that is worked out, once, for every
 //! kind of step; the lowering stores the result in each [`Step`] (`resources` and `reads`).
 //!
 //! What the executor reads and writes, and so what a step claims:
