@@ -71,8 +71,7 @@ impl Checked {
     /// protocol's from the typed tree, else a declaration's.
     pub fn type_at(&self, file: FileId, offset: usize) -> Option<(labflow_grammar::Span, Vec<&types::Ty>)> {
         if let Some(expr) = self.typed.iter().find_map(|p| p.node_at(file, offset)) {
-            let each: Vec<&types::Ty> = if expr.each.is_empty() { vec![&expr.ty] } else { expr.each.iter().collect() };
-            return Some((expr.span, each));
+            return Some((expr.span, expr.types()));
         }
         self.types.iter().filter(|(s, _)| s.file == file && s.contains(offset)).min_by_key(|(s, _)| s.len()).map(|(s, ty)| (*s, vec![ty]))
     }
@@ -266,6 +265,7 @@ pub fn check_loaded(loaded: Loaded) -> Checked {
     let mut typed = Vec::new();
     for item in &symbols.protocols {
         let mut checker = check::Checker::new(&lab, &symbols, item.module, fuel);
+        checker.record = true;
         checker.protocol(&item.protocol);
         fuel = checker.fuel_left();
         typed.push(typed::build(&item.protocol, item.module, !checker.gave_up(), &checker.nodes));

@@ -25,7 +25,8 @@ use std::collections::HashMap;
 pub struct Found {
     /// The join of every evaluation's type.
     pub ty: Ty,
-    /// Every distinct type, in the order the checker met them (at most [`MAX_TYPES`]).
+    /// Every distinct type, in the order the checker met them (at most [`MAX_TYPES`]); empty
+    /// while there was only one, `ty`.
     pub each: Vec<Ty>,
     /// The value, when every evaluation gave this one.
     pub value: Option<Value>,
@@ -39,8 +40,40 @@ pub const MAX_TYPES: usize = 8;
 /// leaves the checker: [`build`] turns it into the typed tree before the tree is released.
 #[derive(Default)]
 pub struct Nodes {
-    exprs: HashMap<usize, Found>,
-    frames: HashMap<usize, Option<Frame>>,
+    exprs: HashMap<usize, Found, ByAddress>,
+    frames: HashMap<usize, Option<Frame>, ByAddress>,
+}
+
+/// Hashing for node addresses: distinct, and not chosen by anyone, so a multiply spreads them
+/// well enough; SipHash's protection against chosen keys buys nothing here, and every evaluation
+/// the checker makes is recorded.
+#[derive(Clone, Copy, Default)]
+struct ByAddress;
+
+impl std::hash::BuildHasher for ByAddress {
+    type Hasher = AddressHasher;
+    fn build_hasher(&self) -> AddressHasher {
+        AddressHasher(0)
+    }
+}
+
+#[derive(Default)]
+struct AddressHasher(u64);
+
+impl std::hash::Hasher for AddressHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(5) ^ u64::from(b)).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+        }
+    }
+
+    fn write_usize(&mut self, n: usize) {
+        self.0 = (n as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15).rotate_left(29);
+    }
 }
 
 fn key<T>(node: &T) -> usize {
@@ -52,14 +85,18 @@ impl Nodes {
     pub fn expr(&mut self, expr: &ast::Expr, typed: &Typed) {
         match self.exprs.get_mut(&key(expr)) {
             None => {
-                self.exprs.insert(key(expr), Found { ty: typed.ty.clone(), each: vec![typed.ty.clone()], value: typed.value.clone() });
+                self.exprs.insert(key(expr), Found { ty: typed.ty.clone(), each: Vec::new(), value: typed.value.clone() });
             }
             Some(found) => {
+                if found.each.is_empty() && found.ty != typed.ty {
+                    // A second type: from now on every distinct one is kept.
+                    found.each.push(found.ty.clone());
+                }
+                if !found.each.is_empty() && found.each.len() < MAX_TYPES && !found.each.contains(&typed.ty) {
+                    found.each.push(typed.ty.clone());
+                }
                 if found.ty != typed.ty {
                     found.ty = join(&found.ty, &typed.ty);
-                }
-                if found.each.len() < MAX_TYPES && !found.each.contains(&typed.ty) {
-                    found.each.push(typed.ty.clone());
                 }
                 if found.value.is_some() && found.value != typed.value {
                     found.value = None;
@@ -192,8 +229,9 @@ pub struct Expr {
     pub span: Span,
     /// The join of the types it had (see [`join`]).
     pub ty: Ty,
-    /// Every distinct type it had, in the order the checker met them: one for most
-    /// expressions; `s.handover` in a loop over stations, each station's frame.
+    /// Every distinct type it had, in the order the checker met them, when it had more than one
+    /// (`s.handover` in a loop over stations: each station's frame); empty when `ty` is the
+    /// only one. [`Expr::types`] gives them either way.
     pub each: Vec<Ty>,
     /// The value, when the checker knows it for every run it followed.
     pub value: Option<Value>,
@@ -380,6 +418,15 @@ fn at(span: Span, file: FileId, offset: usize) -> bool {
 }
 
 impl Expr {
+    /// Every distinct type the expression had, in the order the checker met them.
+    pub fn types(&self) -> Vec<&Ty> {
+        if self.each.is_empty() {
+            vec![&self.ty]
+        } else {
+            self.each.iter().collect()
+        }
+    }
+
     /// The innermost expression at a byte offset, within this one.
     pub fn node_at(&self, file: FileId, offset: usize) -> Option<&Expr> {
         if !at(self.span, file, offset) {

@@ -75,7 +75,7 @@ fn a_value_the_same_on_every_run_is_folded_on_its_node() {
     // 2 s + 0.5 s, by hand: 2.5 s, whatever the run.
     let sum = node(&source, &checked, "d + 500 ms");
     assert_eq!(sum.ty, Ty::Quantity(labflow_check::units::Dim::DURATION));
-    assert_eq!(sum.each.len(), 1);
+    assert_eq!(sum.types().len(), 1);
     let waits: Vec<Expr> = steps(&checked)
         .into_iter()
         .filter_map(|s| match s.kind {
@@ -91,7 +91,7 @@ fn a_value_that_differs_between_iterations_is_not_folded() {
     let (source, checked) = checked("protocol p() {\n  for s in [a, b] {\n    move r1 to s.at\n  }\n}\n");
     let handover = node(&source, &checked, "s.at");
     // Once per station: a pose in the world each time, but not the same pose.
-    assert_eq!(handover.each, vec![Ty::Pose(Some(Frame::World))]);
+    assert_eq!(handover.types(), vec![&Ty::Pose(Some(Frame::World))]);
     assert_eq!(handover.value, None);
     let moves: Vec<Expr> = steps(&checked)
         .into_iter()
@@ -165,4 +165,19 @@ fn types_of_several_evaluations_join_to_what_they_all_are() {
     assert_eq!(typed::join(&Ty::List(Box::new(inst("a"))), &Ty::List(Box::new(inst("b")))), Ty::List(Box::new(Ty::Pose(None))));
     assert_eq!(typed::join(&Ty::Text, &Ty::Bool), Ty::Unknown);
     assert_eq!(typed::join(&Ty::Unknown, &Ty::Text), Ty::Text);
+}
+
+#[test]
+fn every_distinct_type_of_a_node_is_kept_in_order() {
+    // In the CMC protocol `s.handover` is evaluated once per station of
+    // `for s in [pipetting, sealer, reader]`: a pose in each station's instrument frame, in that
+    // order; the join of the three is a pose.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab");
+    let source = std::fs::read_to_string(path).expect("readable");
+    let checked = labflow_check::check_file(Path::new(path), &labflow_check::loader::DiskFileSystem).expect("readable");
+    assert_eq!(checked.errors(), 0);
+    let handover = node_in(&source, &checked, "s.handover", "s.handover with r2");
+    let inst = |s: &str| Ty::Pose(Some(Frame::Inst(s.to_string())));
+    assert_eq!(handover.types(), vec![&inst("pipetting"), &inst("sealer"), &inst("reader")]);
+    assert_eq!(handover.ty, Ty::Pose(None));
 }

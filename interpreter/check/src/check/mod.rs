@@ -167,6 +167,9 @@ pub struct Checker<'a> {
     pub references: Vec<Reference>,
     /// What every expression evaluated gave, merged over evaluations: the typed tree's source.
     pub nodes: Nodes,
+    /// Whether to record the typed tree (the check whose tree is kept; the re-checks with
+    /// parameter values and defaults only report).
+    pub record: bool,
     frames: FrameGraph,
     scopes: Vec<HashMap<String, Binding>>,
     fuel: u64,
@@ -198,6 +201,7 @@ impl<'a> Checker<'a> {
             diagnostics: Vec::new(),
             references: Vec::new(),
             nodes: Nodes::default(),
+            record: false,
             frames: FrameGraph::new(lab),
             scopes: Vec::new(),
             fuel,
@@ -281,8 +285,9 @@ impl<'a> Checker<'a> {
     }
 
     fn eval(&mut self, expr: &Expr) -> Typed {
-        let Checker { lab, symbols, module, diagnostics, references, scopes, nodes, .. } = self;
-        let mut names = ProtocolNames { scopes, symbols, module: *module, references, nodes: Some(nodes) };
+        let Checker { lab, symbols, module, diagnostics, references, scopes, nodes, record, .. } = self;
+        let nodes = if *record { Some(nodes) } else { None };
+        let mut names = ProtocolNames { scopes, symbols, module: *module, references, nodes };
         Eval { lab, names: &mut names, diagnostics, types: None }.expr(expr)
     }
 
