@@ -69,6 +69,17 @@ fn steps(checked: &Checked) -> Vec<Step> {
     out
 }
 
+/// The durations of the plan's waits, as lowered.
+fn waits(checked: &Checked) -> Vec<Expr> {
+    steps(checked)
+        .into_iter()
+        .filter_map(|s| match s.kind {
+            StepKind::Wait { duration } => Some(duration),
+            _ => None,
+        })
+        .collect()
+}
+
 #[test]
 fn a_value_the_same_on_every_run_is_folded_on_its_node() {
     let (source, checked) = checked("protocol p() {\n  let d = 2 s\n  wait d + 500 ms\n}\n");
@@ -76,13 +87,7 @@ fn a_value_the_same_on_every_run_is_folded_on_its_node() {
     let sum = node(&source, &checked, "d + 500 ms");
     assert_eq!(sum.ty, Ty::Quantity(labflow_check::units::Dim::DURATION));
     assert_eq!(sum.types().len(), 1);
-    let waits: Vec<Expr> = steps(&checked)
-        .into_iter()
-        .filter_map(|s| match s.kind {
-            StepKind::Wait { duration } => Some(duration),
-            _ => None,
-        })
-        .collect();
+    let waits = waits(&checked);
     assert_eq!(waits, vec![Expr::Const { value: PlanValue::Quantity { value: 2.5, unit: "s".to_string() } }]);
 }
 
@@ -110,26 +115,14 @@ fn a_parameter_stays_a_parameter() {
     let t = node_in(&source, &checked, "t", "t\n}");
     assert_eq!(t.value, None);
     assert!(matches!(t.kind, ExprKind::Name(ref n) if n == "t"));
-    let waits: Vec<Expr> = steps(&checked)
-        .into_iter()
-        .filter_map(|s| match s.kind {
-            StepKind::Wait { duration } => Some(duration),
-            _ => None,
-        })
-        .collect();
+    let waits = waits(&checked);
     assert_eq!(waits, vec![Expr::Param { name: "t".to_string() }]);
 }
 
 #[test]
 fn a_script_call_with_known_arguments_is_a_constant_of_the_plan() {
     let (_, checked) = checked("script fn twice(x: duration) -> duration { x * 2 }\nprotocol p() {\n  wait twice(1500 ms)\n}\n");
-    let waits: Vec<Expr> = steps(&checked)
-        .into_iter()
-        .filter_map(|s| match s.kind {
-            StepKind::Wait { duration } => Some(duration),
-            _ => None,
-        })
-        .collect();
+    let waits = waits(&checked);
     assert_eq!(waits, vec![Expr::Const { value: PlanValue::Quantity { value: 3.0, unit: "s".to_string() } }]);
 }
 
