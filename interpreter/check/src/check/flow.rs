@@ -125,7 +125,7 @@ impl Checker<'_> {
                     None => entry.clone(),
                 };
                 // The join only grows and the lattice is finite, so this ends at the fixed point.
-                if next == entry || self.out_of_fuel() {
+                if next == entry || self.gave_up() {
                     break out;
                 }
                 self.diagnostics.truncate(mark);
@@ -284,7 +284,7 @@ impl Checker<'_> {
                     Some(Value::List(items)) => {
                         let mut state = state;
                         for item in items {
-                            if self.out_of_fuel() {
+                            if self.gave_up() {
                                 break;
                             }
                             state = self.block_with(body, state, var, Typed::constant(item_ty.clone(), item.clone()));
@@ -410,7 +410,7 @@ impl Checker<'_> {
             let next = head.join(&out);
             // The head only grows and every set is finite, so this reaches the fixed point; the
             // fuel bounds the work on the way (running out is an error).
-            if next == head || self.out_of_fuel() {
+            if next == head || self.gave_up() {
                 return if at_least_once { out } else { next };
             }
             self.diagnostics.truncate(mark);
@@ -425,7 +425,7 @@ impl Checker<'_> {
         let mut state = entry;
         let mut done = 0u64;
         while done < count {
-            if done >= UNROLL_LIMIT || self.out_of_fuel() {
+            if done >= UNROLL_LIMIT || self.gave_up() {
                 return self.loop_body(body, state, true, None);
             }
             let next = self.block(body, state.clone());

@@ -322,10 +322,6 @@ impl<'a> Checker<'a> {
         true
     }
 
-    fn out_of_fuel(&self) -> bool {
-        self.out_of_fuel.is_some()
-    }
-
     /// Whether the checker gave up (E0003) before following every run.
     pub fn gave_up(&self) -> bool {
         self.out_of_fuel.is_some()
