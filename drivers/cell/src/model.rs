@@ -366,7 +366,12 @@ pub struct Station {
     pub touch: Option<TouchPoints>,
     /// Handover pose in the instrument frame.
     pub handover: Option<Pose>,
+    /// The precision the protocol needs of a placement (see [`Tolerance`]).
     pub tolerance: Option<Tolerance>,
+    /// What the station's nest forgives (see [`Capture`]); [`DEFAULT_CAPTURE`] when neither the
+    /// station nor its model declares one.
+    #[serde(default)]
+    pub capture: Option<Capture>,
     pub actions: Vec<InstrumentAction>,
     #[serde(default)]
     pub connection: Connection,
@@ -439,10 +444,128 @@ pub struct TouchFace {
 /// The tolerance of a station that declares none (its model's, else this).
 pub const DEFAULT_TOLERANCE: Tolerance = Tolerance { position: Millimetres::new(1.5), angle: None };
 
+/// How precisely a plate must be let go at a station's handover: the precision the user needs
+/// (a reader that images wells, a pipetting head over a deck), judged on the placement's
+/// `position_error` (in the handover's x–y plane) and `angle_error`. A placement outside it may
+/// still seat: the nest's [`Capture`] says that.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Tolerance {
     pub position: Millimetres,
     pub angle: Option<Degrees>,
+}
+
+/// What a station's nest forgives: a chamfered lead-in (corner posts or walls with a bevel) guides
+/// a plate let go off its seat down into it, within `lateral` of the seat in the nest's plane and
+/// `angle` of its orientation (`capture: 4 mm, 2 deg`). Beyond that, up to [`PARTIAL_SEATING`] ×
+/// both, the plate comes to rest on the chamfer, cocked: [`Seating::Partial`]; beyond that it
+/// misses the nest. A placement is judged against it by [`Capture::judge`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Capture {
+    pub lateral: Millimetres,
+    /// When not declared, the turn that moves the plate's corners by `lateral` (see
+    /// [`Capture::angle`]).
+    pub angle: Option<Degrees>,
+}
+
+/// The capture of a station that declares none and whose model declares none: 3 mm and 2°. An
+/// engineering estimate, not a measured figure: the smallest lead-in of the standard library's
+/// instruments but the reader's (`stdlib/instruments.lab` argues each), a plain pocket a little
+/// larger than the ANSI/SLAS 1-2004 footprint (127.76 × 85.48 mm, ±0.25 mm) with a bevel of a
+/// few millimetres on its walls. It is at least every tolerance a station gets by default, so a
+/// station with neither declared never warns W0115.
+pub const DEFAULT_CAPTURE: Capture = Capture { lateral: Millimetres::new(3.0), angle: Some(Degrees::new(2.0)) };
+
+/// The band of partial seating beyond the capture, as a factor of it: a plate let go within
+/// 1.25 × the lateral capture (and 1.25 × the angle) lands with one edge on the chamfer and
+/// rests there, cocked, rather than sliding down into the nest or off it. The width is an
+/// engineering estimate: a bevel of a few millimetres is rounded off at its top over about a
+/// quarter of its width, where a plate's skirt catches instead of sliding.
+pub const PARTIAL_SEATING: f64 = 1.25;
+
+/// The highest a plate may be let go above its seat (measured along the nest's upward normal)
+/// and still be guided into the nest: 10 mm. A nest's locating walls or corner posts stand about
+/// 6 to 12 mm above its floor; a plate let go lower than their top falls between them and is
+/// guided by the chamfer, one let go higher falls freely onto their tops, bounces and lands where
+/// it will. A deliberate approach height of a few millimetres (`offset(z: 5 mm)`) is within it.
+/// An engineering estimate from typical nest drawings, not a measured figure.
+pub const NEST_MAX_DROP: Millimetres = Millimetres::new(10.0);
+
+/// The deepest a plate may be let go below its seat and still seat: 1 mm, which the fingers'
+/// compliance and the plate's skirt take up as the gripper presses it onto the nest floor. Any
+/// deeper, the arm has driven the plate into the nest: [`Seating::Crashed`].
+pub const NEST_MAX_PRESS: Millimetres = Millimetres::new(1.0);
+
+/// How far from a seat, in the nest's plane, a release is still a placement at that nest (and
+/// not beside it): half the ANSI/SLAS 1-2004 footprint's short side, 42.74 mm, where half the
+/// plate still lies over the nest. A plate let go further from every nest and every storage is
+/// let go nowhere the cell knows.
+pub const NEST_REACH: Millimetres = Millimetres::new(42.74);
+
+/// Half the diagonal of the ANSI/SLAS 1-2004 footprint, mm: √(63.88² + 42.74²). A plate turned by
+/// θ about its centre moves its corners by up to this × θ (radians).
+pub const PLATE_HALF_DIAGONAL_MM: f64 = 76.859;
+
+impl Capture {
+    /// The angle within which the plate seats: the declared one, else the turn that moves the
+    /// plate's corners by `lateral` (`lateral` / [`PLATE_HALF_DIAGONAL_MM`] radians: 2.98° for
+    /// 4 mm).
+    pub fn angle(&self) -> Degrees {
+        self.angle.unwrap_or_else(|| Degrees::new((self.lateral.get() / PLATE_HALF_DIAGONAL_MM).to_degrees()))
+    }
+
+    /// How a plate let go `lateral` off its seat in the nest's plane, turned by `angle`, at
+    /// `height` above the seat (negative below) comes to rest. The height is judged first: a
+    /// release more than [`NEST_MAX_PRESS`] below the seat is `Crashed`, one more than
+    /// [`NEST_MAX_DROP`] above it `DroppedHigh`, wherever it is in the plane; then the plane: within
+    /// the capture (lateral and angle) `Seated`, within [`PARTIAL_SEATING`] × both `Partial`, else
+    /// `Missed`.
+    pub fn judge(&self, lateral: Millimetres, angle: Degrees, height: Millimetres) -> Seating {
+        let (l, a) = (lateral.get(), angle.get());
+        let (cl, ca) = (self.lateral.get(), self.angle().get());
+        if height.get() < -NEST_MAX_PRESS.get() {
+            Seating::Crashed
+        } else if height.get() > NEST_MAX_DROP.get() {
+            Seating::DroppedHigh
+        } else if l <= cl && a <= ca {
+            Seating::Seated
+        } else if l <= PARTIAL_SEATING * cl && a <= PARTIAL_SEATING * ca {
+            Seating::Partial
+        } else {
+            Seating::Missed
+        }
+    }
+}
+
+/// How a plate let go at a station's nest came to rest (see [`Capture::judge`]). Written in
+/// kebab case in JSON: `seated`, `partial`, `missed`, `dropped-high`, `crashed`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Seating {
+    /// In the nest: the lead-in pulled it onto its seat.
+    Seated,
+    /// On the chamfer, cocked: neither in the nest nor off it.
+    Partial,
+    /// Beside the nest, beyond its lead-in.
+    Missed,
+    /// Let go more than [`NEST_MAX_DROP`] above the seat: it fell onto the nest.
+    DroppedHigh,
+    /// Let go more than [`NEST_MAX_PRESS`] below the seat: driven into the nest.
+    Crashed,
+}
+
+impl Seating {
+    pub const ALL: [Seating; 5] = [Seating::Seated, Seating::Partial, Seating::Missed, Seating::DroppedHigh, Seating::Crashed];
+
+    /// The name JSON and the dry-run's text use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Seating::Seated => "seated",
+            Seating::Partial => "partial",
+            Seating::Missed => "missed",
+            Seating::DroppedHigh => "dropped-high",
+            Seating::Crashed => "crashed",
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -522,4 +645,52 @@ pub struct Labware {
     /// Centre of well A1 from the left and the top edge of the footprint.
     #[serde(default)]
     pub a1_offset: Option<(Millimetres, Millimetres)>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn judge(capture: &Capture, lateral: f64, angle: f64, height: f64) -> Seating {
+        capture.judge(Millimetres::new(lateral), Degrees::new(angle), Millimetres::new(height))
+    }
+
+    #[test]
+    fn a_nest_seats_within_its_capture_partly_within_a_quarter_more_and_misses_beyond() {
+        // 4 mm, 2 deg: seated to 4 mm and 2 deg, partial to 5 mm and 2.5 deg, missed beyond.
+        let nest = Capture { lateral: Millimetres::new(4.0), angle: Some(Degrees::new(2.0)) };
+        assert_eq!(judge(&nest, 0.0, 0.0, 0.0), Seating::Seated);
+        assert_eq!(judge(&nest, 3.0, 0.0, 0.0), Seating::Seated);
+        assert_eq!(judge(&nest, 4.0, 2.0, 0.0), Seating::Seated);
+        assert_eq!(judge(&nest, 4.5, 0.0, 0.0), Seating::Partial);
+        assert_eq!(judge(&nest, 5.0, 2.5, 0.0), Seating::Partial);
+        assert_eq!(judge(&nest, 1.0, 2.2, 0.0), Seating::Partial);
+        assert_eq!(judge(&nest, 5.1, 0.0, 0.0), Seating::Missed);
+        assert_eq!(judge(&nest, 8.0, 0.0, 0.0), Seating::Missed);
+        assert_eq!(judge(&nest, 0.0, 2.6, 0.0), Seating::Missed);
+    }
+
+    #[test]
+    fn the_height_of_a_release_is_judged_before_its_place_in_the_plane() {
+        let nest = Capture { lateral: Millimetres::new(4.0), angle: Some(Degrees::new(2.0)) };
+        // A deliberate drop of 5 mm is within the nest's 10 mm; 30 mm is not, however well aimed.
+        assert_eq!(judge(&nest, 0.0, 0.0, 5.0), Seating::Seated);
+        assert_eq!(judge(&nest, 0.0, 0.0, 10.0), Seating::Seated);
+        assert_eq!(judge(&nest, 0.0, 0.0, 30.0), Seating::DroppedHigh);
+        assert_eq!(judge(&nest, 8.0, 0.0, 30.0), Seating::DroppedHigh);
+        // Pressed 1 mm onto the seat is still seated; 3 mm into it is a crash.
+        assert_eq!(judge(&nest, 0.0, 0.0, -1.0), Seating::Seated);
+        assert_eq!(judge(&nest, 0.0, 0.0, -3.0), Seating::Crashed);
+    }
+
+    #[test]
+    fn a_capture_without_an_angle_forgives_the_turn_that_moves_the_corners_by_its_length() {
+        // The footprint's half diagonal: √(63.88² + 42.74²) = √5907.36 = 76.859 mm.
+        assert!((63.88f64.hypot(42.74) - PLATE_HALF_DIAGONAL_MM).abs() < 1e-3);
+        // 4 mm at 76.859 mm is 0.052044 rad, 2.9819 deg.
+        let nest = Capture { lateral: Millimetres::new(4.0), angle: None };
+        assert!((nest.angle().get() - 2.9819).abs() < 1e-3, "{}", nest.angle().get());
+        assert_eq!(judge(&nest, 0.0, 2.9, 0.0), Seating::Seated);
+        assert_eq!(judge(&nest, 0.0, 3.1, 0.0), Seating::Partial);
+    }
 }

@@ -130,6 +130,13 @@ pub const CODES: &[CodeDoc] = &[
         "Correct the figures from the labware's drawing.",
     ),
     doc(
+        "W0115",
+        "tolerance wider than the nest's capture",
+        "A station's `tolerance` (the precision the protocol needs of a placement) is wider than its `capture` (how far off, and how turned, a plate let go at the handover may be and still seat in the nest's lead-in), in length or in angle, each with its default when not declared (the station's model's, else 1.5 mm for a tolerance and 3 mm, 2 deg for a capture; a capture with no angle forgives the turn that moves the plate's corners by its length). A placement within such a tolerance may still miss the nest or sit cocked on its chamfer, so a run counted within tolerance could have failed: the dry-run judges both, and counts a placement a success only when it seats.",
+        "station reader: plate_reader { ..., tolerance: 3 mm, capture: 2 mm }",
+        "Narrow the tolerance to what the nest captures, or declare the nest's real `capture:` if its lead-in forgives more.",
+    ),
+    doc(
         "E0201",
         "type mismatch",
         "A value of one type is used where another is needed: a text where a pose is expected, a station where an arm is named, a list where a count goes.",

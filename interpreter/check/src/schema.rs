@@ -21,6 +21,8 @@ pub enum FieldTy {
     Points,
     /// A length, optionally followed by an angle: `1.5 mm, 0.5 deg`.
     Tolerance,
+    /// What a nest forgives, a length and optionally an angle: `4 mm, 2 deg`.
+    Capture,
     /// The name of a lab declaration of this kind.
     Ref(Kind),
     /// A list of such names, `[r1, r2]`.
@@ -48,6 +50,7 @@ impl FieldTy {
             FieldTy::Resolution => "two whole numbers such as `(1920, 1080)`".to_string(),
             FieldTy::Points => "points such as `(10, 10, 0) mm, (50, 10, 0) mm`".to_string(),
             FieldTy::Tolerance => "a length and optionally an angle, such as `1.5 mm, 0.5 deg`".to_string(),
+            FieldTy::Capture => "a length and optionally an angle, such as `4 mm, 2 deg`".to_string(),
             FieldTy::Ref(kind) => format!("the name of a {}", kind.keyword()),
             FieldTy::RefList(kind) => format!("a list of {} names such as `[a, b]`", kind.keyword()),
             FieldTy::Frame => "a frame such as `r1.tool` or `world`".to_string(),
@@ -175,10 +178,15 @@ pub const BASE_MODEL: KindSpec = KindSpec {
 
 pub const INSTRUMENT: KindSpec = KindSpec {
     keyword: "instrument",
-    doc: "An instrument model: its actions and handover tolerance, shared by the stations declared from it.",
+    doc: "An instrument model: its actions, handover tolerance and nest capture, shared by the stations declared from it.",
     fields: &[
         field("vendor", FieldTy::Text, "Who makes it."),
         field("tolerance", FieldTy::Tolerance, "How far a placed plate may be from the handover pose."),
+        field(
+            "capture",
+            FieldTy::Capture,
+            "What the nest forgives: how far off (and turned) a plate let go at the handover may be and still seat, guided by the nest's lead-in.",
+        ),
     ],
     model: None,
     actions: true,
@@ -251,6 +259,11 @@ pub const STATION: KindSpec = KindSpec {
         field("marker", FieldTy::Marker, "The fiducial marker on the instrument, for `using cv`."),
         field("handover", FieldTy::Pose, "Where the plate is placed and picked, in the instrument frame (`in inst`)."),
         field("tolerance", FieldTy::Tolerance, "How far a placed plate may be from the handover pose."),
+        field(
+            "capture",
+            FieldTy::Capture,
+            "What the nest forgives: how far off (and turned) a plate let go at the handover may be and still seat, guided by the nest's lead-in.",
+        ),
         field("driver", FieldTy::Text, DRIVER_DOC),
         field("address", FieldTy::Text, "Network address of the instrument."),
     ],

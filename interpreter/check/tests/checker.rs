@@ -125,6 +125,56 @@ fn a_reach_must_be_a_length() {
 }
 
 #[test]
+fn a_nest_capture_is_a_positive_length_and_optionally_an_angle() {
+    let lab = |fields: &str| format!("use std::instruments::plate_reader\nlab cell {{ station s {{ {fields} }} }}");
+    check(&lab("capture: 4 mm, 2 deg"), &[]);
+    check(&lab("capture: 4"), &["E0208"]);
+    check(&lab("capture: 2 deg"), &["E0202"]);
+    check(&lab("capture: 4 s"), &["E0202"]);
+    check(&lab("capture: 4 mm, 2 mm"), &["E0202"]);
+    check(&lab("capture: -1 mm"), &["E0205"]);
+    check(&lab("capture: 4 mm, 0 deg"), &["E0205"]);
+    check(&lab("capture: 4 mm, 2 deg, 3 deg"), &["E0202"]);
+    // Narrower than the default tolerance (1.5 mm): the tolerance promises what the nest cannot keep.
+    check(&lab("capture: 1 mm"), &["W0115"]);
+    check(&lab("capture: 1.5 mm"), &[]);
+    // In its unit whatever the source wrote: 0.4 cm is 4 mm, 0.05 rad is 2.8648 deg.
+    let checked = labflow_check::check("t.lab", &lab("capture: 0.4 cm, 0.05 rad"), None, &NoFiles);
+    let capture = checked.lab.stations[0].capture.clone().expect("declared");
+    assert!((capture.lateral.get() - 4.0).abs() < 1e-12);
+    assert!((capture.angle.expect("declared").get() - 0.05f64.to_degrees()).abs() < 1e-9);
+    // From the model (the reader's 2 mm, 1 deg), unless the station gives its own.
+    let from_model =
+        labflow_check::check("t.lab", "use std::instruments::plate_reader\nlab cell { station s: plate_reader { } }", None, &NoFiles);
+    let capture = from_model.lab.stations[0].capture.clone().expect("the model's");
+    assert_eq!((capture.lateral.get(), capture.angle.map(|a| a.get())), (2.0, Some(1.0)));
+    let own = labflow_check::check(
+        "t.lab",
+        "use std::instruments::plate_reader\nlab cell { station s: plate_reader { capture: 3 mm } }",
+        None,
+        &NoFiles,
+    );
+    assert_eq!(own.lab.stations[0].capture.as_ref().map(|c| (c.lateral.get(), c.angle)), Some((3.0, None)));
+}
+
+#[test]
+fn a_tolerance_wider_than_the_nest_captures_warns() {
+    // The reader's nest captures 2 mm, 1 deg: a 2 mm tolerance is as wide, 2.5 mm wider.
+    let reader = |fields: &str| format!("use std::instruments::plate_reader\nlab cell {{ station s: plate_reader {{ {fields} }} }}");
+    check(&reader("tolerance: 2 mm, 1 deg"), &[]);
+    check(&reader("tolerance: 2.5 mm"), &["W0115"]);
+    check(&reader("tolerance: 1 mm, 1.5 deg"), &["W0115"]);
+    // A capture with no angle forgives the turn that moves the plate's corners by its length:
+    // 3 mm over the footprint's half diagonal, √(63.88² + 42.74²) = 76.859 mm, is 2.236 deg.
+    check(&reader("capture: 3 mm, tolerance: 1 mm, 2.2 deg"), &[]);
+    check(&reader("capture: 3 mm, tolerance: 1 mm, 2.3 deg"), &["W0115"]);
+    // Every instrument of the standard library is coherent as shipped.
+    for model in ["pipetting_station", "plate_sealer", "plate_reader", "shaker"] {
+        check(&format!("use std::instruments::{model}\nlab cell {{ station s: {model} {{ }} }}"), &[]);
+    }
+}
+
+#[test]
 fn mixed_units_of_one_dimension_add_exactly() {
     check("protocol p() { wait 6 min + 20 s }", &[]);
     check("protocol p() { assert 6 min + 20 s == 380 s, \"exact\" }", &[]);

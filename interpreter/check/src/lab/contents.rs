@@ -1,6 +1,6 @@
 //! A declaration's block once checked against its schema: each field's value, typed.
 
-use crate::model::{self, Frame, Pose, Tolerance};
+use crate::model::{self, Capture, Frame, Pose, Tolerance};
 use crate::units::Quantity;
 use labflow_cell::units::{Degrees, Millimetres, Unit};
 use labflow_grammar::ast::{self, KeyKind};
@@ -20,6 +20,7 @@ pub(super) enum FieldValue {
     Resolution(u32, u32),
     Points(Vec<[f64; 3]>),
     Tolerance(Millimetres, Option<Degrees>),
+    Capture(Millimetres, Option<Degrees>),
     Ref(String),
     RefList(Vec<String>),
     Frame(Frame),
@@ -93,6 +94,12 @@ impl Contents<'_> {
     pub(super) fn tolerance(&self, name: &str) -> Option<Tolerance> {
         match self.fields.get(name) {
             Some((FieldValue::Tolerance(position, angle), _)) => Some(Tolerance { position: *position, angle: *angle }),
+            _ => None,
+        }
+    }
+    pub(super) fn capture(&self, name: &str) -> Option<Capture> {
+        match self.fields.get(name) {
+            Some((FieldValue::Capture(lateral, angle), _)) => Some(Capture { lateral: *lateral, angle: *angle }),
             _ => None,
         }
     }

@@ -140,7 +140,7 @@ impl LabBuilder<'_> {
 
     /// Checks one field's values against its type.
     pub(super) fn field_value(&mut self, field: &ast::Field, ty: FieldTy, module: usize, station: Option<String>) -> Option<FieldValue> {
-        let multi = matches!(ty, FieldTy::Points | FieldTy::Tolerance);
+        let multi = matches!(ty, FieldTy::Points | FieldTy::Tolerance | FieldTy::Capture);
         if !multi {
             if let Some(extra) = field.values.get(1) {
                 self.error("E0201", format!("`{}` takes one value", field.key.display()), extra.span(), "extra value");
@@ -169,7 +169,8 @@ impl LabBuilder<'_> {
                 None
             }
             (FieldTy::Points, _) => self.points(field, module, station),
-            (FieldTy::Tolerance, _) => self.tolerance(field, module, station),
+            (FieldTy::Tolerance, _) => self.length_and_angle(field, module, station, &TOLERANCE).map(|(l, a)| FieldValue::Tolerance(l, a)),
+            (FieldTy::Capture, _) => self.length_and_angle(field, module, station, &CAPTURE).map(|(l, a)| FieldValue::Capture(l, a)),
             (ty, ast::Value::Expr { expr, .. }) => {
                 if ty == FieldTy::Frame {
                     if let Some(path) = expr_path(expr) {
@@ -245,8 +246,16 @@ impl LabBuilder<'_> {
         Some(FieldValue::Points(points))
     }
 
-    /// A length and optionally an angle, `1.5 mm, 0.5 deg`.
-    fn tolerance(&mut self, field: &ast::Field, module: usize, station: Option<String>) -> Option<FieldValue> {
+    /// A length and optionally an angle (`1.5 mm, 0.5 deg`), both larger than zero: a tolerance
+    /// or a nest's capture, whose messages `words` gives.
+    fn length_and_angle(
+        &mut self,
+        field: &ast::Field,
+        module: usize,
+        station: Option<String>,
+        words: &LengthAndAngle,
+    ) -> Option<(Millimetres, Option<Degrees>)> {
+        let what = words.what;
         let mut position = None;
         let mut angle = None;
         for value in &field.values {
@@ -258,26 +267,26 @@ impl LabBuilder<'_> {
                 (Ty::Quantity(d), Some(Value::Quantity(q))) if *d == Dim::ANGLE && angle.is_none() => angle = q.to::<Degrees>(),
                 (Ty::Count | Ty::Number, _) => {
                     self.diagnostics.push(
-                        Diagnostic::error("E0208", "a tolerance needs units", expr.span, "no unit")
-                            .with_hint("write e.g. `tolerance: 1.5 mm, 0.5 deg`"),
+                        Diagnostic::error("E0208", format!("a {what} needs units"), expr.span, "no unit")
+                            .with_hint(format!("write e.g. `{}`", words.example)),
                     );
                     return None;
                 }
                 (ty, _) => {
-                    self.error("E0202", format!("a tolerance is a length and an angle; this is a {ty}"), expr.span, "unexpected");
+                    self.error("E0202", format!("a {what} is a length and an angle; this is a {ty}"), expr.span, "unexpected");
                     return None;
                 }
             }
         }
         let Some(position) = position else {
-            self.error("E0202", "a tolerance needs a length, e.g. `1.5 mm`", field.span, "no length");
+            self.error("E0202", format!("a {what} needs a length, e.g. `{}`", words.length), field.span, "no length");
             return None;
         };
         if position.get() <= 0.0 || angle.is_some_and(|a| a.get() <= 0.0) {
-            self.error("E0205", "a tolerance must be larger than zero", field.span, "not positive");
+            self.error("E0205", format!("a {what} must be larger than zero"), field.span, "not positive");
             return None;
         }
-        Some(FieldValue::Tolerance(position, angle))
+        Some((position, angle))
     }
 
     pub(super) fn count_of(&mut self, typed: &Typed, span: Span) -> Option<u32> {
@@ -318,3 +327,13 @@ fn expr_path(expr: &ast::Expr) -> Option<ast::Path> {
     segments.reverse();
     Some(ast::Path { segments, span: expr.span })
 }
+
+/// How the messages about a length-and-angle field name it.
+struct LengthAndAngle {
+    what: &'static str,
+    example: &'static str,
+    length: &'static str,
+}
+
+const TOLERANCE: LengthAndAngle = LengthAndAngle { what: "tolerance", example: "tolerance: 1.5 mm, 0.5 deg", length: "1.5 mm" };
+const CAPTURE: LengthAndAngle = LengthAndAngle { what: "capture", example: "capture: 4 mm, 2 deg", length: "4 mm" };

@@ -3,10 +3,11 @@
 use super::contents::{Contents, FieldValue};
 use super::{LabBuilder, LabNames};
 use crate::eval::Eval;
-use crate::model::{self, ActionRole, DeviceKind, Frame, InstrumentAction, TouchFace, TouchPoints};
+use crate::model::{self, ActionRole, Capture, DeviceKind, Frame, InstrumentAction, Tolerance, TouchFace, TouchPoints};
 use crate::schema::FieldTy;
 use crate::symbols::ModelItem;
 use crate::types::{Ty, Value};
+use crate::units::format_float;
 use crate::units::Dim;
 use labflow_cell::units::Seconds;
 use labflow_grammar::ast::{self, Decl, Entry, KeyKind};
@@ -50,6 +51,9 @@ impl LabBuilder<'_> {
         for extra in c.subs.iter().skip(1) {
             self.error("E0105", "a station has one `touch` block", extra.name.span, "second touch block");
         }
+        let tolerance = c.tolerance("tolerance").or_else(|| m.and_then(|m| m.tolerance("tolerance")));
+        let capture = c.capture("capture").or_else(|| m.and_then(|m| m.capture("capture")));
+        self.tolerance_within_capture(decl, c, tolerance.as_ref(), capture.as_ref());
         model::Station {
             name,
             model: model.map(|i| i.name.clone()),
@@ -60,10 +64,47 @@ impl LabBuilder<'_> {
             marker,
             touch,
             handover,
-            tolerance: c.tolerance("tolerance").or_else(|| m.and_then(|m| m.tolerance("tolerance"))),
+            tolerance,
+            capture,
             actions,
             connection: self.connection(DeviceKind::Instrument, decl, c, "address"),
         }
+    }
+
+    /// Warns (W0115) when a station's tolerance is wider than its nest's capture, the defaults
+    /// applied to each: a placement within that tolerance may still not seat, so the tolerance
+    /// promises what the nest cannot keep.
+    fn tolerance_within_capture(&mut self, decl: &Decl, c: &Contents, tolerance: Option<&Tolerance>, capture: Option<&Capture>) {
+        let tolerance = tolerance.cloned().unwrap_or(model::DEFAULT_TOLERANCE);
+        let capture = capture.cloned().unwrap_or(model::DEFAULT_CAPTURE);
+        // To a hundredth: a derived capture angle has many digits.
+        let shown = |v: f64| format_float((v * 100.0).round() / 100.0);
+        let mut wider = Vec::new();
+        if tolerance.position > capture.lateral {
+            wider.push(format!("{} mm against {} mm", shown(tolerance.position.get()), shown(capture.lateral.get())));
+        }
+        if let Some(angle) = tolerance.angle.filter(|a| *a > capture.angle()) {
+            wider.push(format!("{} deg against {} deg", shown(angle.get()), shown(capture.angle().get())));
+        }
+        if wider.is_empty() {
+            return;
+        }
+        let name = &decl.name.name;
+        let span = c.span("tolerance").or_else(|| c.span("capture")).unwrap_or(decl.name.span);
+        let mut d = Diagnostic::warning(
+            "W0115",
+            format!(
+                "the tolerance of `{name}` is wider than what its nest captures ({}): a placement within it may not seat",
+                wider.join(", ")
+            ),
+            span,
+            "wider than the capture",
+        )
+        .with_hint("narrow the tolerance to the capture, or declare the nest's real `capture:` if it forgives more");
+        if let (Some(capture), Some(_)) = (c.span("capture"), c.span("tolerance")) {
+            d = d.with_label(capture, "the nest's capture");
+        }
+        self.diagnostics.push(d);
     }
 
     /// A station's actions: its model's, then its own, which replace the model's of the same

@@ -128,9 +128,13 @@ impl LabBuilder<'_> {
                 Some(Value::Marker(m)) => Some(FieldValue::Marker(m.clone())),
                 _ => mismatch(self, &typed.ty),
             },
-            FieldTy::Frame | FieldTy::Points | FieldTy::Tolerance | FieldTy::Tool | FieldTy::Gripper | FieldTy::CountOf => {
-                mismatch(self, &typed.ty)
-            }
+            FieldTy::Frame
+            | FieldTy::Points
+            | FieldTy::Tolerance
+            | FieldTy::Capture
+            | FieldTy::Tool
+            | FieldTy::Gripper
+            | FieldTy::CountOf => mismatch(self, &typed.ty),
         }
     }
 
