@@ -1,6 +1,8 @@
 //! `labflow dry-run`: a plan against the simulated lab, printed for people or as JSON.
 
-use labflow_runtime::dryrun::{DryRun, MonteCarlo};
+use labflow_drivers::model::Seating;
+use labflow_runtime::dryrun::{DryRun, MonteCarlo, StationStats};
+use std::collections::BTreeMap;
 use std::fmt::Write;
 
 /// `1:15:03` or `12:05` or `4.2 s`.
@@ -43,18 +45,40 @@ pub fn render_run(result: &DryRun, timeline: bool) -> String {
     }
     let _ = writeln!(out, "predicted duration: {} ({} steps, seed {})", clock(result.run.duration), result.run.steps, result.seed);
     if !result.world.placements.is_empty() {
-        let ok = result.world.placements.iter().filter(|p| p.within_tolerance).count();
-        let _ = writeln!(out, "placements: {ok} of {} within tolerance", result.world.placements.len());
-        for p in &result.world.placements {
+        let placements = &result.world.placements;
+        let seated = placements.iter().filter(|p| p.outcome == Seating::Seated).count();
+        let within = placements.iter().filter(|p| p.within_tolerance).count();
+        let _ = writeln!(out, "placements: {seated} of {} seated, {within} within tolerance", placements.len());
+        for p in placements {
             let _ = writeln!(
                 out,
-                "  {:<14} {:>6.2} mm {:>6.2} deg  {}",
+                "  {:<14} {:>6.2} mm {:>6.2} deg {:>+7.1} mm high  {:<12} {}",
                 p.station,
                 p.position_error.get(),
                 p.angle_error.get(),
-                if p.within_tolerance { "ok" } else { "OUT OF TOLERANCE" }
+                p.height.get(),
+                p.outcome.name(),
+                if p.within_tolerance { "within tolerance" } else { "OUT OF TOLERANCE" }
             );
         }
+        station_table(&mut out, &result.stations, false);
+    }
+    if !result.world.stored.is_empty() {
+        let mut by_storage: BTreeMap<&str, usize> = BTreeMap::new();
+        for s in &result.world.stored {
+            *by_storage.entry(s.storage.as_str()).or_default() += 1;
+        }
+        let counts: Vec<String> = by_storage.iter().map(|(s, n)| format!("{n} into `{s}`")).collect();
+        let worst = result.world.stored.iter().map(|s| s.position_error.get()).fold(0.0, f64::max);
+        let _ = writeln!(out, "stored: {}; position error at most {worst:.2} mm", counts.join(", "));
+    }
+    for loose in &result.world.loose {
+        let [x, y, z] = loose.at;
+        let near = match &loose.nearest {
+            Some(name) => format!(", {:.0} mm from `{name}`", loose.distance.get()),
+            None => String::new(),
+        };
+        let _ = writeln!(out, "let go over no nest or storage: a plate from `{}` at ({x:.0}, {y:.0}, {z:.0}) mm in world{near}", loose.arm);
     }
     if !result.world.picks.is_empty() {
         let held = result.world.picks.iter().filter(|p| p.held).count();
@@ -97,8 +121,11 @@ pub fn render_run(result: &DryRun, timeline: bool) -> String {
         None => {
             let w = &result.world;
             let mut what = Vec::new();
-            if w.placements.iter().any(|p| !p.within_tolerance) {
-                what.push("placements out of tolerance");
+            if w.placements.iter().any(|p| p.outcome != Seating::Seated) {
+                what.push("plates that did not seat");
+            }
+            if !w.loose.is_empty() {
+                what.push("plates let go over no nest or storage");
             }
             if w.picks.iter().any(|p| !p.held) {
                 what.push("picks that missed");
@@ -130,33 +157,19 @@ pub fn render_monte_carlo(mc: &MonteCarlo) -> String {
     if mc.placements > 0 {
         let _ = writeln!(
             out,
-            "placements: {} within tolerance of {} ({}, 95% interval {} to {})",
-            (mc.placement_rate * mc.placements as f64).round(),
+            "placements: {} seated of {} ({}, 95% interval {} to {}); {} within tolerance ({})",
+            mc.seated,
             mc.placements,
             pct(mc.placement_rate),
             pct(mc.placement_interval.0),
-            pct(mc.placement_interval.1)
+            pct(mc.placement_interval.1),
+            mc.within_tolerance,
+            pct(mc.tolerance_rate)
         );
-        let _ = writeln!(
-            out,
-            "  {:<14} {:>7} {:>17}  {:>8} {:>8} {:>8}  {:>8} {:>8}",
-            "station", "success", "95% interval", "mean mm", "p95 mm", "max mm", "mean deg", "p95 deg"
-        );
-        for (station, s) in &mc.stations {
-            let _ = writeln!(
-                out,
-                "  {:<14} {:>7} {:>8}-{:<8}  {:>8.2} {:>8.2} {:>8.2}  {:>8.2} {:>8.2}",
-                station,
-                pct(s.rate),
-                pct(s.interval.0),
-                pct(s.interval.1),
-                s.mean_mm,
-                s.p95_mm,
-                s.max_mm,
-                s.mean_deg,
-                s.p95_deg
-            );
-        }
+        station_table(&mut out, &mc.stations, true);
+    }
+    if mc.stored > 0 || mc.loose > 0 {
+        let _ = writeln!(out, "plates stored: {}; let go over no nest or storage: {}", mc.stored, mc.loose);
     }
     for (kind, n) in &mc.failures {
         let _ = writeln!(out, "runs stopped by {kind}: {n}");
@@ -175,6 +188,52 @@ pub fn render_monte_carlo(mc: &MonteCarlo) -> String {
         clock(mc.duration_max)
     );
     out
+}
+
+/// Per station: the placements, how they came to rest, within tolerance, the errors; with the
+/// success rate's interval over many runs.
+fn station_table(out: &mut String, stations: &BTreeMap<String, StationStats>, many: bool) {
+    let pct = |x: f64| format!("{:.1}%", x * 100.0);
+    let interval = if many { format!(" {:>17}", "95% interval") } else { String::new() };
+    let _ = writeln!(
+        out,
+        "  {:<14} {:>6} {:>6} {:>7} {:>6} {:>6} {:>7}  {:>7}{interval}  {:>7}  {:>7} {:>7} {:>7}  {:>8} {:>7}",
+        "station",
+        "placed",
+        "seated",
+        "partial",
+        "missed",
+        "high",
+        "crashed",
+        "success",
+        "in tol.",
+        "mean mm",
+        "p95 mm",
+        "max mm",
+        "mean deg",
+        "p95 deg"
+    );
+    for (station, s) in stations {
+        let interval = if many { format!(" {:>8}-{:<8}", pct(s.interval.0), pct(s.interval.1)) } else { String::new() };
+        let _ = writeln!(
+            out,
+            "  {:<14} {:>6} {:>6} {:>7} {:>6} {:>6} {:>7}  {:>7}{interval}  {:>7}  {:>7.2} {:>7.2} {:>7.2}  {:>8.2} {:>7.2}",
+            station,
+            s.placements,
+            s.seated,
+            s.partial,
+            s.missed,
+            s.dropped_high,
+            s.crashed,
+            pct(s.rate),
+            pct(s.tolerance_rate),
+            s.mean_mm,
+            s.p95_mm,
+            s.max_mm,
+            s.mean_deg,
+            s.p95_deg
+        );
+    }
 }
 
 fn mean_sd(values: &[f64]) -> (f64, f64) {

@@ -164,6 +164,7 @@ impl Gripper for SimGripper {
         take(Seconds::new(0.5)).await;
         let mut world = lock(&self.world);
         let (item, station, step) = world.take_intent(&self.arm, false);
+        world.placed_at.insert(self.arm.clone(), None);
         let held = world.arms.get(&self.arm).and_then(|a| a.holding.clone().map(|h| (h, a.item.clone())));
         if let Some(station) = &station {
             world.operate(station, Operation::Place, step);
@@ -178,7 +179,10 @@ impl Gripper for SimGripper {
             }
         }
         match held {
-            Held::Plate => world.judge_release(&self.arm),
+            Held::Plate => {
+                let placed_at = world.judge_release(&self.arm);
+                world.placed_at.insert(self.arm.clone(), placed_at);
+            }
             Held::Part { label } => {
                 let tool = world.arms.get(&self.arm).map(|a| a.pose.translation.vector).unwrap_or_default();
                 let nearest = world
@@ -545,9 +549,6 @@ impl Instrument for SimInstrument {
             let Some(action) = world.lab.station(&self.station).and_then(|s| s.action(name)).map(|a| a.duration) else {
                 return Err(DriverError::Unsupported { device: self.station.clone(), what: format!("the action `{name}`") });
             };
-            if name == "receive" && !world.receiving.contains(&self.station) {
-                world.receiving.push(self.station.clone());
-            }
             let role = world.lab.station(&self.station).and_then(|s| s.action(name)).and_then(|a| a.role);
             if let Some(role) = role {
                 let step = world.current_step();

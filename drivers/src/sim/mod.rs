@@ -12,7 +12,7 @@ pub mod world;
 
 pub use config::{Fault, FaultKind, FaultParseError, FaultWhen, SimConfig};
 pub use monitor::{Operation, Phase, SimMonitor, Violation};
-pub use world::{Pick, Placement, SimReport, Sorted, Sticker, StickerKind, QR_STICKER};
+pub use world::{Loose, Pick, Placement, SimReport, Sorted, Sticker, StickerKind, Stored, QR_STICKER};
 
 use crate::devices::Devices;
 use crate::limiter::Limits;

@@ -4,7 +4,7 @@
 use super::config::{FaultKind, FaultWhen, SimConfig};
 use super::monitor::{transition, Operation, Phase, Violation};
 use crate::geometry::touch::TouchLayout;
-use crate::model::{Frame, Lab, Station};
+use crate::model::{Capture, Frame, Lab, Seating, Station, DEFAULT_CAPTURE, DEFAULT_TOLERANCE, NEST_REACH};
 use crate::pose::rotation_from_rpy;
 use crate::traits::Intent;
 use crate::units::{Degrees, Millimetres};
@@ -17,13 +17,53 @@ use std::collections::HashMap;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
 
-/// A placement at a station's handover, judged against the station's tolerance.
+/// A plate let go at a station's nest: the station whose handover is nearest the release, among
+/// those within [`NEST_REACH`] of it in their nest's plane, whatever else runs at the same time.
+///
+/// The figures compare the released tool pose with the station's true handover pose (where the
+/// instrument really is, not where localization put it), in the handover's own frame:
+/// `position_error` is the distance between them in the handover frame's x–y plane (the nest's
+/// plane; the height is left out, so a deliberate approach or drop height is no error),
+/// `angle_error` the angle of the rotation between them, `height` how far the release was above
+/// the seat along the nest's upward normal (the handover's z axis, turned to point up when it
+/// points down, as a gripper's tool axis does; negative below the seat).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Placement {
     pub station: String,
     pub position_error: Millimetres,
     pub angle_error: Degrees,
+    pub height: Millimetres,
+    /// Within the station's `tolerance` (its model's, else [`crate::model::DEFAULT_TOLERANCE`]):
+    /// the precision the protocol asked for, on `position_error` and `angle_error`.
     pub within_tolerance: bool,
+    /// How the plate came to rest, judged against the station's `capture` (its model's, else
+    /// [`crate::model::DEFAULT_CAPTURE`]) by [`Capture::judge`]: `seated`, `partial`, `missed`,
+    /// `dropped-high` or `crashed`. A placement succeeds when it is `seated`.
+    pub outcome: Seating,
+}
+
+/// A plate let go into a storage (a rack slot, a hotel, a declared spot on a table): the storage
+/// whose `at` pose is nearest the release, within [`NEST_REACH`] of it in its plane, when no
+/// station's nest is nearer. Its figures are those of a [`Placement`], against the storage's
+/// `at` pose; a storage declares no nest, so it is judged against no capture or tolerance.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Stored {
+    pub storage: String,
+    pub position_error: Millimetres,
+    pub angle_error: Degrees,
+    pub height: Millimetres,
+}
+
+/// A plate let go over no station's nest and no storage (further than [`NEST_REACH`] from every
+/// one in its plane): the simulated cell cannot say where it ended up, and the run is no success.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Loose {
+    pub arm: String,
+    /// Where the tool was, in `world`, mm.
+    pub at: [f64; 3],
+    /// The station or storage whose seat was nearest, and how far from it the plate was let go.
+    pub nearest: Option<String>,
+    pub distance: Millimetres,
 }
 
 /// A pick at a place found by vision (a QR part, a scanned target).
@@ -70,6 +110,10 @@ pub struct Sorted {
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct SimReport {
     pub placements: Vec<Placement>,
+    /// Plates let go into storage.
+    pub stored: Vec<Stored>,
+    /// Plates let go over no nest and no storage.
+    pub loose: Vec<Loose>,
     pub picks: Vec<Pick>,
     pub sorted: Vec<Sorted>,
     /// Faults injected: kind and the plan step that was running.
@@ -140,9 +184,9 @@ pub struct World {
     pub targets: Vec<Point3<f64>>,
     pub taken: Vec<bool>,
     pub scanner_at: Option<usize>,
-    /// Stations whose `receive` action ran and that wait for their plate: the next plate
-    /// released is judged at the first of them, wherever it is released.
-    pub receiving: Vec<String>,
+    /// For each arm, the station whose nest took the last plate it let go (`None` when it went
+    /// elsewhere, or the arm let go of something else).
+    pub placed_at: HashMap<String, Option<String>>,
     /// Where each station is in its receive → place → run → give → pick cycle (the monitor's).
     pub phases: HashMap<String, Phase>,
     /// What each arm's next grip or release is for, as the executor said (the monitor's).
@@ -193,7 +237,7 @@ impl World {
             targets: Vec::new(),
             taken: Vec::new(),
             scanner_at: None,
-            receiving: Vec::new(),
+            placed_at: HashMap::new(),
             phases: lab.stations.iter().map(|s| (s.name.clone(), Phase::Idle)).collect(),
             pending: HashMap::new(),
             report: SimReport::default(),
@@ -431,41 +475,72 @@ impl World {
         Some(self.world_from_inst(station)? * inst_from_marker(model))
     }
 
-    /// Judges a release at the arm's current pose. A station that waits for a plate (its
-    /// `receive` ran) takes it, so the release is judged at its handover however far from it the
-    /// plate is let go; otherwise a release within 200 mm of a station's handover is a placement
-    /// there, and anything else (a rack, a shelf) is not judged.
-    pub fn judge_release(&mut self, arm: &str) {
-        let Some(state) = self.arms.get(arm) else { return };
+    /// Judges a plate let go at the arm's current pose, where it is let go: at the nearest
+    /// station's nest or storage seat within [`NEST_REACH`] of the release in its plane (a
+    /// [`Placement`] or a [`Stored`]), else nowhere the cell knows (a [`Loose`] plate). Only the
+    /// geometry decides, never which station waits for a plate or what else is running: two arms
+    /// placing at two stations at once are each judged at their own. Returns the station that
+    /// took the plate.
+    pub fn judge_release(&mut self, arm: &str) -> Option<String> {
+        let state = self.arms.get(arm)?;
         let world_from_tool = self.world_from_arm_base(arm) * state.pose;
-        let waiting = (!self.receiving.is_empty()).then(|| self.receiving.remove(0));
-        let mut best: Option<(String, f64, f64, bool)> = None;
+        enum Seat<'a> {
+            Station(&'a Station),
+            Storage(&'a str),
+        }
+        let mut seats: Vec<(Seat, Relative)> = Vec::new();
         for station in &self.lab.stations {
-            if waiting.as_ref().is_some_and(|w| *w != station.name) {
-                continue;
-            }
             let (Some(handover), Some(world_from_inst)) = (station.handover.as_ref(), self.world_from_inst(&station.name)) else {
                 continue;
             };
-            let truth = world_from_inst * handover.isometry();
-            let position = (truth.translation.vector - world_from_tool.translation.vector).norm();
-            let angle = truth.rotation.angle_to(&world_from_tool.rotation).to_degrees();
-            if position > 200.0 && waiting.is_none() {
-                continue;
-            }
-            let tolerance = station.tolerance.clone().unwrap_or(crate::model::DEFAULT_TOLERANCE);
-            let within = position <= tolerance.position.get() && tolerance.angle.is_none_or(|a| angle <= a.get());
-            if best.as_ref().is_none_or(|b| position < b.1) {
-                best = Some((station.name.clone(), position, angle, within));
-            }
+            seats.push((Seat::Station(station), Relative::of(&(world_from_inst * handover.isometry()), &world_from_tool)));
         }
-        if let Some((station, position_error, angle_error, within_tolerance)) = best {
-            self.report.placements.push(Placement {
-                station,
-                position_error: Millimetres::new(position_error),
-                angle_error: Degrees::new(angle_error),
-                within_tolerance,
-            });
+        for storage in &self.lab.storage {
+            let Some(world_from_frame) = self.world_from_frame(&storage.at.frame) else { continue };
+            seats.push((Seat::Storage(&storage.name), Relative::of(&(world_from_frame * storage.at.isometry()), &world_from_tool)));
+        }
+        let nearest = |within: bool| {
+            seats.iter().filter(|(_, r)| !within || r.lateral <= NEST_REACH.get()).min_by(|a, b| a.1.distance.total_cmp(&b.1.distance))
+        };
+        match nearest(true) {
+            Some((Seat::Station(station), r)) => {
+                let tolerance = station.tolerance.clone().unwrap_or(DEFAULT_TOLERANCE);
+                let capture: Capture = station.capture.clone().unwrap_or(DEFAULT_CAPTURE);
+                let (position_error, angle_error, height) =
+                    (Millimetres::new(r.lateral), Degrees::new(r.angle), Millimetres::new(r.height));
+                let within_tolerance = position_error <= tolerance.position && tolerance.angle.is_none_or(|a| angle_error <= a);
+                let placement = Placement {
+                    station: station.name.clone(),
+                    position_error,
+                    angle_error,
+                    height,
+                    within_tolerance,
+                    outcome: capture.judge(position_error, angle_error, height),
+                };
+                self.report.placements.push(placement);
+                Some(station.name.clone())
+            }
+            Some((Seat::Storage(storage), r)) => {
+                let stored = Stored {
+                    storage: storage.to_string(),
+                    position_error: Millimetres::new(r.lateral),
+                    angle_error: Degrees::new(r.angle),
+                    height: Millimetres::new(r.height),
+                };
+                self.report.stored.push(stored);
+                None
+            }
+            None => {
+                let (name, distance) = match nearest(false) {
+                    Some((Seat::Station(s), r)) => (Some(s.name.clone()), r.distance),
+                    Some((Seat::Storage(s), r)) => (Some(s.to_string()), r.distance),
+                    None => (None, 0.0),
+                };
+                let t = world_from_tool.translation.vector;
+                let loose = Loose { arm: arm.to_string(), at: [t.x, t.y, t.z], nearest: name, distance: Millimetres::new(distance) };
+                self.report.loose.push(loose);
+                None
+            }
         }
     }
 
@@ -546,6 +621,29 @@ impl World {
             })
             .collect();
         self.report.clone()
+    }
+}
+
+/// A released tool pose as seen from a seat (a station's true handover, a storage's `at`), in
+/// the seat's frame.
+struct Relative {
+    /// Distance in the seat frame's x–y plane, mm.
+    lateral: f64,
+    /// Along the seat's upward normal, mm: its z axis, or the opposite when that points down in
+    /// `world` (a handover is the tool's pose, and a gripper's tool axis points down).
+    height: f64,
+    /// Angle of the rotation between the two, deg.
+    angle: f64,
+    /// Straight-line distance, mm: which of several seats a release is nearest.
+    distance: f64,
+}
+
+impl Relative {
+    fn of(world_from_seat: &Isometry3<f64>, world_from_tool: &Isometry3<f64>) -> Relative {
+        let seat_from_tool = world_from_seat.inverse() * world_from_tool;
+        let t = seat_from_tool.translation.vector;
+        let up = if (world_from_seat.rotation * Vector3::z()).z < 0.0 { -1.0 } else { 1.0 };
+        Relative { lateral: t.x.hypot(t.y), height: up * t.z, angle: seat_from_tool.rotation.angle().to_degrees(), distance: t.norm() }
     }
 }
 

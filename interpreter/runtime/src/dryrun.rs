@@ -6,7 +6,8 @@
 
 use crate::exec::{ExecOptions, Executor, RunReport};
 use labflow_check::plan::Plan;
-use labflow_drivers::sim::{SimConfig, SimLab, SimReport};
+use labflow_drivers::model::Seating;
+use labflow_drivers::sim::{Placement, SimConfig, SimLab, SimReport};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -38,8 +39,12 @@ pub struct DryRun {
     pub seed: u64,
     pub run: RunReport,
     pub world: SimReport,
+    /// The placements of `world` by station (the same figures a Monte Carlo gives per station).
+    pub stations: BTreeMap<String, StationStats>,
     /// The protocol did all it set out to: no failure stopped it or sent it into a `recover`
-    /// block, and every placement and pick was within tolerance.
+    /// block, every plate let go at a station seated in its nest and none was let go over no
+    /// nest or storage, every pick held and every part went into its right bin. Whether each
+    /// placement was also within the station's tolerance is reported beside it, not counted here.
     pub success: bool,
     pub warnings: Vec<String>,
 }
@@ -60,7 +65,8 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
                 recoverable: false,
             };
             let run = RunReport { failure: Some(failure), ..RunReport::default() };
-            return DryRun { seed: options.sim.seed, run, world: SimReport::default(), success: false, warnings: Vec::new() };
+            let world = SimReport::default();
+            return DryRun { seed: options.sim.seed, run, world, stations: BTreeMap::new(), success: false, warnings: Vec::new() };
         }
     };
     let mut sim = SimLab::new(&plan.lab, options.sim.clone());
@@ -84,7 +90,8 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
     let world = sim.report();
     let success = run.failure.is_none()
         && run.recovered == 0
-        && world.placements.iter().all(|p| p.within_tolerance)
+        && world.placements.iter().all(|p| p.outcome == Seating::Seated)
+        && world.loose.is_empty()
         && world.picks.iter().all(|p| p.held)
         && world.sorted.iter().all(|s| s.correct);
     let mut warnings = Vec::new();
@@ -96,18 +103,29 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
     if sim.devices.refused() > 0 {
         warnings.push(format!("the limiter refused {} command(s)", sim.devices.refused()));
     }
-    DryRun { seed: options.sim.seed, run, world, success, warnings }
+    let stations = per_station([&world]);
+    DryRun { seed: options.sim.seed, run, world, stations, success, warnings }
 }
 
-/// Placement errors at one station over many runs.
+/// The placements at one station, over one run or many: how each came to rest, and their errors.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct StationStats {
     pub placements: usize,
+    /// By outcome (`Placement::outcome`): in the nest, cocked on its chamfer, beside it, let go
+    /// too high above it, driven into it.
+    pub seated: usize,
+    pub partial: usize,
+    pub missed: usize,
+    pub dropped_high: usize,
+    pub crashed: usize,
+    /// Within the station's tolerance (the precision asked for), whatever the outcome.
     pub within_tolerance: usize,
-    /// Success rate and its 95 % Wilson interval.
+    /// Success rate, the share `seated`, and its 95 % Wilson interval.
     pub rate: f64,
     pub interval: (f64, f64),
-    /// Position error, mm: mean, 95th percentile, largest.
+    /// The share within tolerance.
+    pub tolerance_rate: f64,
+    /// Position error (in the nest's plane), mm: mean, 95th percentile, largest.
     pub mean_mm: f64,
     pub p95_mm: f64,
     pub max_mm: f64,
@@ -119,15 +137,23 @@ pub struct StationStats {
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct MonteCarlo {
     pub runs: usize,
-    /// Runs that ended with every placement and pick good and no unhandled failure.
+    /// Runs that ended with every plate seated, every pick and part good and no unhandled
+    /// failure.
     pub successful_runs: usize,
     pub run_rate: f64,
     pub run_interval: (f64, f64),
-    /// Over all placements of all runs.
+    /// Over all placements at stations of all runs: how many, how many seated (the success
+    /// rate and its interval count those) and how many within tolerance.
     pub placements: usize,
+    pub seated: usize,
+    pub within_tolerance: usize,
     pub placement_rate: f64,
     pub placement_interval: (f64, f64),
+    pub tolerance_rate: f64,
     pub stations: BTreeMap<String, StationStats>,
+    /// Plates let go into storage, and over no nest or storage, over all runs.
+    pub stored: usize,
+    pub loose: usize,
     /// Runs stopped by an unhandled failure, by failure kind.
     pub failures: BTreeMap<String, usize>,
     /// Failures `recover` blocks handled, by kind.
@@ -138,6 +164,46 @@ pub struct MonteCarlo {
     pub duration_mean: f64,
     pub duration_min: f64,
     pub duration_max: f64,
+}
+
+/// The placements of these runs' worlds, by station.
+pub fn per_station<'a>(worlds: impl IntoIterator<Item = &'a SimReport>) -> BTreeMap<String, StationStats> {
+    let mut by_station: BTreeMap<String, Vec<&Placement>> = BTreeMap::new();
+    for world in worlds {
+        for p in &world.placements {
+            by_station.entry(p.station.clone()).or_default().push(p);
+        }
+    }
+    let mut stations = BTreeMap::new();
+    for (station, placements) in by_station {
+        let n = placements.len();
+        let count = |outcome: Seating| placements.iter().filter(|p| p.outcome == outcome).count();
+        let seated = count(Seating::Seated);
+        let within_tolerance = placements.iter().filter(|p| p.within_tolerance).count();
+        let mut mm: Vec<f64> = placements.iter().map(|p| p.position_error.get()).collect();
+        let mut deg: Vec<f64> = placements.iter().map(|p| p.angle_error.get()).collect();
+        mm.sort_by(f64::total_cmp);
+        deg.sort_by(f64::total_cmp);
+        let stats = StationStats {
+            placements: n,
+            seated,
+            partial: count(Seating::Partial),
+            missed: count(Seating::Missed),
+            dropped_high: count(Seating::DroppedHigh),
+            crashed: count(Seating::Crashed),
+            within_tolerance,
+            rate: seated as f64 / n.max(1) as f64,
+            interval: wilson(seated, n),
+            tolerance_rate: within_tolerance as f64 / n.max(1) as f64,
+            mean_mm: mean(&mm),
+            p95_mm: percentile(&mm, 0.95),
+            max_mm: mm.last().copied().unwrap_or(0.0),
+            mean_deg: mean(&deg),
+            p95_deg: percentile(&deg, 0.95),
+        };
+        stations.insert(station, stats);
+    }
+    stations
 }
 
 /// `runs` dry-runs with seeds `first_seed..first_seed + runs`, on `threads` threads.
@@ -176,13 +242,9 @@ pub fn monte_carlo(plan: &Plan, options: &DryRunOptions, runs: usize, threads: u
 pub fn summarize(results: &[DryRun]) -> MonteCarlo {
     let runs = results.len();
     let successful_runs = results.iter().filter(|r| r.success).count();
-    let mut per_station: BTreeMap<String, Vec<(f64, f64, bool)>> = BTreeMap::new();
     let mut failures: BTreeMap<String, usize> = BTreeMap::new();
     let mut recovered: BTreeMap<String, usize> = BTreeMap::new();
     for result in results {
-        for p in &result.world.placements {
-            per_station.entry(p.station.clone()).or_default().push((p.position_error.get(), p.angle_error.get(), p.within_tolerance));
-        }
         if let Some(f) = &result.run.failure {
             *failures.entry(f.failure.name().to_string()).or_default() += 1;
         }
@@ -199,42 +261,25 @@ pub fn summarize(results: &[DryRun]) -> MonteCarlo {
             }
         }
     }
-    let mut stations = BTreeMap::new();
-    let (mut all, mut all_ok) = (0usize, 0usize);
-    for (station, errors) in per_station {
-        let n = errors.len();
-        let ok = errors.iter().filter(|e| e.2).count();
-        all += n;
-        all_ok += ok;
-        let mut mm: Vec<f64> = errors.iter().map(|e| e.0).collect();
-        let mut deg: Vec<f64> = errors.iter().map(|e| e.1).collect();
-        mm.sort_by(f64::total_cmp);
-        deg.sort_by(f64::total_cmp);
-        stations.insert(
-            station,
-            StationStats {
-                placements: n,
-                within_tolerance: ok,
-                rate: ok as f64 / n.max(1) as f64,
-                interval: wilson(ok, n),
-                mean_mm: mean(&mm),
-                p95_mm: percentile(&mm, 0.95),
-                max_mm: mm.last().copied().unwrap_or(0.0),
-                mean_deg: mean(&deg),
-                p95_deg: percentile(&deg, 0.95),
-            },
-        );
-    }
+    let stations = per_station(results.iter().map(|r| &r.world));
+    let placements: usize = stations.values().map(|s| s.placements).sum();
+    let seated: usize = stations.values().map(|s| s.seated).sum();
+    let within_tolerance: usize = stations.values().map(|s| s.within_tolerance).sum();
     let durations: Vec<f64> = results.iter().map(|r| r.run.duration).collect();
     MonteCarlo {
         runs,
         successful_runs,
         run_rate: successful_runs as f64 / runs.max(1) as f64,
         run_interval: wilson(successful_runs, runs),
-        placements: all,
-        placement_rate: all_ok as f64 / all.max(1) as f64,
-        placement_interval: wilson(all_ok, all),
+        placements,
+        seated,
+        within_tolerance,
+        placement_rate: seated as f64 / placements.max(1) as f64,
+        placement_interval: wilson(seated, placements),
+        tolerance_rate: within_tolerance as f64 / placements.max(1) as f64,
         stations,
+        stored: results.iter().map(|r| r.world.stored.len()).sum(),
+        loose: results.iter().map(|r| r.world.loose.len()).sum(),
         failures,
         recovered,
         unfired,

@@ -3,6 +3,7 @@
 
 use labflow_check::loader::{DiskFileSystem, FileSystem};
 use labflow_check::plan::{Plan, Rough};
+use labflow_drivers::model::Seating;
 use labflow_drivers::sim::{Fault, FaultKind, FaultWhen, SimConfig};
 use labflow_runtime::dryrun::{dry_run, monte_carlo, DryRun, DryRunOptions};
 use std::path::Path;
@@ -130,14 +131,26 @@ fn the_qr_protocol_sorts_every_part_into_its_bin() {
 }
 
 #[test]
-fn a_plate_let_go_away_from_the_instrument_that_waits_for_it_is_a_failed_placement() {
-    // 250 mm above the handover: the plate is dropped, not placed; the run cannot succeed.
+fn a_plate_let_go_high_above_its_nest_is_dropped_there_not_placed() {
+    // 250 mm above the handover: the plate falls onto the nest (its walls stand 10 mm at most),
+    // so each release is judged at the station below it, dropped high, and the run cannot
+    // succeed. The height is no error in the nest's plane: there the error is the localization's
+    // alone, the few millimetres the placements below show.
     let source = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab")).expect("readable");
     let dropped = source.replacen("place plate at s.handover with r2", "place plate at s.handover + offset(z: 250 mm) with r2", 1);
     assert_ne!(dropped, source);
     let result = run(&plan_source(&dropped), SimConfig::default());
-    assert_eq!(result.world.placements.len(), 15, "every release at a waiting instrument is judged");
-    assert!(result.world.placements.iter().all(|p| !p.within_tolerance && (p.position_error.get() - 250.0).abs() < 5.0));
+    assert_eq!(result.world.placements.len(), 15, "every release over a nest is judged there");
+    for station in ["pipetting", "sealer", "reader"] {
+        assert_eq!(result.world.placements.iter().filter(|p| p.station == station).count(), 5, "{station}");
+    }
+    for p in &result.world.placements {
+        assert_eq!(p.outcome, Seating::DroppedHigh, "{p:?}");
+        // The offset is along the world's z, the nest's upward normal up to the instrument's
+        // tilt as localized (well under a degree: cos 1° × 250 = 249.96 mm).
+        assert!((p.height.get() - 250.0).abs() < 5.0, "{p:?}");
+        assert!(p.position_error.get() < 5.0, "{p:?}");
+    }
     assert!(!result.success);
 }
 
@@ -482,4 +495,206 @@ protocol p() {
     // for arms it does not carry.
     assert!(free_move.duration > arm_move.duration);
     assert!(drive.start < free_move.start + free_move.duration);
+}
+
+// --- placements judged where they happen --------------------------------------------------------
+
+/// One arm, a rack and a sealer whose nest captures 4 mm and 2 deg (wider than the sealer's
+/// tolerance of 1.5 mm and 0.5 deg), localized by its marker: in the exact simulator the
+/// localization is the truth, so a release is off its seat by just the offset the protocol adds.
+const NEST_CELL: &str = r#"
+use std::labware::microplate_96
+use std::arms::ur5e
+use std::instruments::plate_sealer
+lab cell {
+  arm r1: ur5e { mount: pose() in world, gripper: fingers { open: 130 mm }, camera: eye }
+  camera eye { mount: pose(roll: 180 deg) in r1.tool }
+  storage rack { at: pose(x: 400 mm, y: -200 mm, z: 100 mm, roll: 180 deg) in world, holds: 5 of microplate_96 }
+  station sealer: plate_sealer {
+    at: pose(x: 450 mm, y: 150 mm, z: 50 mm) in world
+    marker: aruco(id: 12, size: 30 mm, dict: "4x4_50")
+    handover: pose(x: -60 mm, z: 20 mm, roll: 180 deg) in inst
+    capture: 4 mm, 2 deg
+  }
+}
+"#;
+
+/// The one release of a plate at the sealer's handover plus `offset` (in the instrument frame,
+/// whose z is up), in the exact simulator.
+fn release_at_sealer(offset: &str) -> DryRun {
+    let source = format!(
+        "{NEST_CELL}\nprotocol p() {{\n  pick plate: microplate_96 from rack with r1\n  localize sealer using cv with r1\n  sealer.receive\n  place plate at sealer.handover + offset({offset}) with r1\n}}\n"
+    );
+    let result = run(&plan_source(&source), SimConfig::exact(1));
+    assert!(result.run.failure.is_none(), "{offset}: {:?}", result.run.failure);
+    result
+}
+
+#[test]
+fn a_plate_let_go_within_the_nests_capture_seats_outside_its_tolerance() {
+    // 3 mm off in a nest that captures 4 mm: seated, though the sealer's 1.5 mm tolerance is not
+    // met; both are said.
+    let result = release_at_sealer("x: 3 mm");
+    assert_eq!(result.world.placements.len(), 1);
+    let p = &result.world.placements[0];
+    assert_eq!(p.station, "sealer");
+    assert!((p.position_error.get() - 3.0).abs() < 1e-6, "{p:?}");
+    assert!(p.height.get().abs() < 1e-6 && p.angle_error.get() < 1e-6, "{p:?}");
+    assert_eq!(p.outcome, Seating::Seated);
+    assert!(!p.within_tolerance);
+    assert!(result.success, "a seated plate is a successful placement");
+    let s = &result.stations["sealer"];
+    assert_eq!((s.placements, s.seated, s.within_tolerance), (1, 1, 0));
+}
+
+#[test]
+fn beyond_the_capture_a_plate_sits_on_the_chamfer_then_misses_the_nest() {
+    // Closed form in the nest's plane: (3, 3) mm is 3√2 = 4.243 mm, within 1.25 × 4 = 5 mm of the
+    // partial band; 6 mm is beyond it. A turn of 2.2 deg is within 1.25 × 2 = 2.5 deg; 1.5 deg
+    // within the capture, though three times the 0.5 deg tolerance.
+    for (offset, mm, deg, outcome) in [
+        ("x: 3 mm, y: 3 mm", 18f64.sqrt(), 0.0, Seating::Partial),
+        ("x: 6 mm", 6.0, 0.0, Seating::Missed),
+        ("y: -40 mm", 40.0, 0.0, Seating::Missed),
+        ("yaw: 1.5 deg", 0.0, 1.5, Seating::Seated),
+        ("yaw: 2.2 deg", 0.0, 2.2, Seating::Partial),
+        ("yaw: 3 deg", 0.0, 3.0, Seating::Missed),
+    ] {
+        let result = release_at_sealer(offset);
+        assert_eq!(result.world.placements.len(), 1, "{offset}");
+        let p = &result.world.placements[0];
+        assert!((p.position_error.get() - mm).abs() < 1e-6 && (p.angle_error.get() - deg).abs() < 1e-6, "{offset}: {p:?}");
+        assert_eq!(p.outcome, outcome, "{offset}");
+        assert_eq!(result.success, outcome == Seating::Seated, "{offset}");
+    }
+}
+
+#[test]
+fn a_deliberate_drop_height_is_no_placement_error_until_it_is_higher_than_the_nest_allows() {
+    // 5 mm above the seat: no error in the nest's plane, seated and within tolerance.
+    let result = release_at_sealer("z: 5 mm");
+    let p = &result.world.placements[0];
+    assert!(p.position_error.get() < 1e-6 && (p.height.get() - 5.0).abs() < 1e-6, "{p:?}");
+    assert_eq!(p.outcome, Seating::Seated);
+    assert!(p.within_tolerance && result.success);
+    // 12 mm is above the 10 mm a nest's walls stand: the plate falls onto them. Its own kind of
+    // failure, however well aimed in the plane.
+    let result = release_at_sealer("z: 12 mm");
+    let p = &result.world.placements[0];
+    assert!(p.position_error.get() < 1e-6 && (p.height.get() - 12.0).abs() < 1e-6, "{p:?}");
+    assert_eq!(p.outcome, Seating::DroppedHigh);
+    assert!(!result.success);
+    // 3 mm below the seat: the arm drove the plate into the nest.
+    let result = release_at_sealer("z: -3 mm");
+    assert_eq!(result.world.placements[0].outcome, Seating::Crashed);
+    assert!(!result.success);
+}
+
+#[test]
+fn a_plate_let_go_beside_every_nest_and_storage_is_loose() {
+    // 60 mm beside the handover is beyond the 42.74 mm (half the plate's short side) within
+    // which a release is at the nest: no placement, a loose plate, and no success.
+    let result = release_at_sealer("x: 60 mm");
+    assert!(result.world.placements.is_empty(), "{:?}", result.world.placements);
+    assert_eq!(result.world.loose.len(), 1);
+    let loose = &result.world.loose[0];
+    assert_eq!((loose.arm.as_str(), loose.nearest.as_deref()), ("r1", Some("sealer")));
+    assert!((loose.distance.get() - 60.0).abs() < 1e-6, "{loose:?}");
+    assert!(!result.success);
+}
+
+#[test]
+fn a_plate_put_back_into_its_rack_is_stored_there() {
+    let source = format!(
+        "{NEST_CELL}\nprotocol p() {{\n  pick plate: microplate_96 from rack with r1\n  localize sealer using cv with r1\n  sealer.receive\n  place plate at sealer.handover with r1\n  sealer.run\n  sealer.give\n  pick plate from sealer.handover with r1\n  place plate at rack with r1\n}}\n"
+    );
+    let result = run(&plan_source(&source), SimConfig::exact(1));
+    assert!(result.run.failure.is_none(), "{:?}", result.run.failure);
+    assert_eq!(result.world.placements.len(), 1);
+    assert_eq!(result.world.stored.len(), 1);
+    let stored = &result.world.stored[0];
+    assert_eq!(stored.storage, "rack");
+    assert!(stored.position_error.get() < 1e-6 && stored.angle_error.get() < 1e-6, "{stored:?}");
+    assert!(result.world.loose.is_empty());
+    assert!(result.success);
+}
+
+/// Two arms, each with its rack and its sealer, 600 mm apart; arm `a` is nearer its sealer than
+/// `b` is to its own, so their placements, which run at once, do not land at the same instant.
+const TWO_NESTS: &str = r#"
+use std::labware::microplate_96
+use std::arms::ur5e
+use std::instruments::plate_sealer
+lab cell {
+  arm a: ur5e { mount: pose() in world, gripper: fingers { open: 130 mm }, camera: ea }
+  arm b: ur5e { mount: pose(x: 1200 mm) in world, gripper: fingers { open: 130 mm }, camera: eb }
+  camera ea { mount: pose(roll: 180 deg) in a.tool }
+  camera eb { mount: pose(roll: 180 deg) in b.tool }
+  storage rack_a { at: pose(x: 350 mm, y: -250 mm, z: 100 mm, roll: 180 deg) in world, holds: 3 of microplate_96 }
+  storage rack_b { at: pose(x: 850 mm, y: -350 mm, z: 100 mm, roll: 180 deg) in world, holds: 3 of microplate_96 }
+  station sa: plate_sealer {
+    at: pose(x: 400 mm, y: 150 mm, z: 50 mm) in world
+    marker: aruco(id: 1, size: 30 mm, dict: "4x4_50")
+    handover: pose(x: -60 mm, z: 20 mm, roll: 180 deg) in inst
+  }
+  station sb: plate_sealer {
+    at: pose(x: 1000 mm, y: 150 mm, z: 50 mm) in world
+    marker: aruco(id: 2, size: 30 mm, dict: "4x4_50")
+    handover: pose(x: -60 mm, z: 20 mm, roll: 180 deg) in inst
+  }
+}
+protocol p() {
+  localize sa using cv with a
+  localize sb using cv with b
+  repeat 3 {
+    pick pa: microplate_96 from rack_a with a
+    pick pb: microplate_96 from rack_b with b
+    sb.receive
+    sa.receive
+    place pa at sa.handover with a
+    place pb at sb.handover with b
+    sa.run
+    sb.run
+    sa.give
+    sb.give
+    pick pa from sa.handover with a
+    pick pb from sb.handover with b
+    place pa at rack_a with a
+    place pb at rack_b with b
+  }
+}
+"#;
+
+#[test]
+fn two_arms_placing_at_once_are_each_judged_at_their_own_station() {
+    let plan = plan_source(TWO_NESTS);
+    for config in [SimConfig::exact(1), SimConfig::default()] {
+        let result = run(&plan, config.clone());
+        assert!(result.run.failure.is_none(), "{:?}", result.run.failure);
+        // The two arms' places at the sealers run at once: each of `a`'s overlaps one of `b`'s
+        // in the timeline (its line is the source's `place pa at sa.handover`).
+        let line = |text: &str| line_of(TWO_NESTS, text);
+        let at = |text: &str| result.run.timeline.iter().filter(|e| e.line == line(text)).collect::<Vec<_>>();
+        let (by_a, by_b) = (at("place pa at sa.handover"), at("place pb at sb.handover"));
+        assert_eq!((by_a.len(), by_b.len()), (3, 3));
+        for (x, y) in by_a.iter().zip(&by_b) {
+            assert!(x.start < y.start + y.duration && y.start < x.start + x.duration, "{x:?} {y:?}");
+        }
+        // Six plates let go at the sealers, three at each, each judged at its own: within the
+        // instruments' few millimetres of disturbance-after-localization, never the 600 mm
+        // between the two.
+        assert_eq!(result.world.placements.len(), 6, "{:?}", result.world.placements);
+        for station in ["sa", "sb"] {
+            assert_eq!(result.world.placements.iter().filter(|p| p.station == station).count(), 3, "{station}");
+        }
+        let worst = result.world.placements.iter().map(|p| p.position_error.get()).fold(0.0, f64::max);
+        let bound = if config == SimConfig::exact(1) { 1e-6 } else { 10.0 };
+        assert!(worst < bound, "worst {worst} mm");
+        // And six into the racks, three each.
+        assert_eq!(result.world.stored.len(), 6);
+        for rack in ["rack_a", "rack_b"] {
+            assert_eq!(result.world.stored.iter().filter(|s| s.storage == rack).count(), 3, "{rack}");
+        }
+        assert!(result.world.loose.is_empty());
+    }
 }

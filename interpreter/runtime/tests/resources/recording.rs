@@ -67,10 +67,11 @@ impl Arm for RecArm {
 }
 
 /// A gripper is part of its arm. In the simulator a grip takes a part from a zone in the arm's
-/// base frame, and a plate let go is taken by the station waiting for one (its `receive` ran),
-/// wherever it is let go.
+/// base frame, and a plate let go is taken by the station at whose nest it is let go.
 pub struct RecGripper {
     inner: Arc<dyn Gripper>,
+    /// The arm's name, as the world keeps where its last plate went.
+    name: String,
     arm: RecArmInfo,
     zones: Vec<Resource>,
     world: Shared,
@@ -90,8 +91,9 @@ impl RecArmInfo {
 }
 
 impl RecGripper {
-    fn receiving(&self) -> Vec<String> {
-        self.world.lock().unwrap_or_else(|p| p.into_inner()).receiving.clone()
+    /// The station whose nest took the plate this arm let go last, if any.
+    fn placed_at(&self) -> Option<String> {
+        self.world.lock().unwrap_or_else(|p| p.into_inner()).placed_at.get(&self.name).cloned().flatten()
     }
 }
 
@@ -104,12 +106,9 @@ impl Gripper for RecGripper {
     }
     async fn release(&self) -> Result<(), DriverError> {
         self.arm.commanded();
-        let before = self.receiving();
         let result = self.inner.release().await;
-        // The station that took the plate is no longer waiting for one.
-        let after = self.receiving();
-        let stations: Vec<Resource> =
-            before.iter().filter(|s| !after.contains(s)).map(|s| Resource::Station(StationRef::Name(s.clone()))).collect();
+        // The station whose nest took the plate now holds it.
+        let stations: Vec<Resource> = self.placed_at().into_iter().map(|s| Resource::Station(StationRef::Name(s))).collect();
         note(Access::Write, &stations);
         result
     }
@@ -240,7 +239,9 @@ pub fn recorders(lab: &Lab) -> SimCustomizer {
                     .map(|z| Resource::Zone(z.name.clone()))
                     .collect();
                 let world = sim.world.clone();
-                sim.devices.grippers.insert(arm.name.clone(), Arc::new(RecGripper { inner, arm: info, zones, world }));
+                sim.devices
+                    .grippers
+                    .insert(arm.name.clone(), Arc::new(RecGripper { inner, name: arm.name.clone(), arm: info, zones, world }));
             }
         }
         for camera in &lab.cameras {
