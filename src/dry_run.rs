@@ -1,7 +1,7 @@
 //! `labflow dry-run`: a plan against the simulated lab, printed for people or as JSON.
 
 use labflow_drivers::model::Seating;
-use labflow_runtime::dryrun::{DryRun, MonteCarlo, StationStats};
+use labflow_runtime::dryrun::{DryRun, MonteCarlo, PickStats, StationStats};
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
@@ -58,7 +58,7 @@ pub fn render_run(result: &DryRun, timeline: bool) -> String {
                 p.angle_error.get(),
                 p.height.get(),
                 p.outcome.name(),
-                if p.within_tolerance { "within tolerance" } else { "OUT OF TOLERANCE" }
+                if p.within_tolerance { "within tolerance" } else { "outside tolerance" }
             );
         }
         station_table(&mut out, &result.stations, false);
@@ -80,11 +80,8 @@ pub fn render_run(result: &DryRun, timeline: bool) -> String {
         };
         let _ = writeln!(out, "let go over no nest or storage: a plate from `{}` at ({x:.0}, {y:.0}, {z:.0}) mm in world{near}", loose.arm);
     }
-    if !result.world.picks.is_empty() {
-        let held = result.world.picks.iter().filter(|p| p.held).count();
-        let errors: Vec<f64> = result.world.picks.iter().filter(|p| p.held).map(|p| p.error.get()).collect();
-        let (mean, sd) = mean_sd(&errors);
-        let _ = writeln!(out, "picks: {held} of {} held; position error {mean:.2} ± {sd:.2} mm", result.world.picks.len());
+    if let Some(stats) = result.pick_stats() {
+        out.push_str(&render_picks(&stats));
     }
     if !result.world.sorted.is_empty() {
         let correct = result.world.sorted.iter().filter(|s| s.correct).count();
@@ -119,23 +116,7 @@ pub fn render_run(result: &DryRun, timeline: bool) -> String {
             let _ = writeln!(out, "success");
         }
         None => {
-            let w = &result.world;
-            let mut what = Vec::new();
-            if w.placements.iter().any(|p| p.outcome != Seating::Seated) {
-                what.push("plates that did not seat");
-            }
-            if !w.loose.is_empty() {
-                what.push("plates let go over no nest or storage");
-            }
-            if w.picks.iter().any(|p| !p.held) {
-                what.push("picks that missed");
-            }
-            if w.sorted.iter().any(|s| !s.correct) {
-                what.push("parts in the wrong bin or dropped");
-            }
-            if result.run.recovered > 0 {
-                what.push("failures that recover blocks handled");
-            }
+            let what: Vec<&str> = result.problems.iter().map(|p| p.describe()).collect();
             let _ = writeln!(out, "finished, with {}", what.join(", "));
         }
     }
@@ -170,6 +151,9 @@ pub fn render_monte_carlo(mc: &MonteCarlo) -> String {
     }
     if mc.stored > 0 || mc.loose > 0 {
         let _ = writeln!(out, "plates stored: {}; let go over no nest or storage: {}", mc.stored, mc.loose);
+    }
+    if let Some(stats) = &mc.picks {
+        out.push_str(&render_picks(stats));
     }
     for (kind, n) in &mc.failures {
         let _ = writeln!(out, "runs stopped by {kind}: {n}");
@@ -236,12 +220,14 @@ fn station_table(out: &mut String, stations: &BTreeMap<String, StationStats>, ma
     }
 }
 
-fn mean_sd(values: &[f64]) -> (f64, f64) {
-    if values.is_empty() {
-        return (0.0, 0.0);
+/// Pick errors by their names: per axis, Euclidean, repeatability.
+fn render_picks(stats: &PickStats) -> String {
+    let mut out = format!(
+        "picks: {} of {} held; error per axis (mean |x|, |y|) {:.2}, {:.2} mm; Euclidean {:.2} ± {:.2} mm\n",
+        stats.held, stats.picks, stats.mean_abs_x_mm, stats.mean_abs_y_mm, stats.mean_mm, stats.sd_mm
+    );
+    if let (Some(x), Some(y)) = (stats.repeatability_x_mm, stats.repeatability_y_mm) {
+        out.push_str(&format!("  repeatability (σ about each object's mean) x {x:.2} mm, y {y:.2} mm\n"));
     }
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
-    (mean, var.sqrt())
+    out
 }

@@ -7,7 +7,7 @@
 use crate::exec::{ExecOptions, Executor, RunReport};
 use labflow_check::plan::Plan;
 use labflow_drivers::model::Seating;
-use labflow_drivers::sim::{Placement, SimConfig, SimLab, SimReport};
+use labflow_drivers::sim::{Pick, Placement, SimConfig, SimLab, SimReport};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -33,9 +33,24 @@ impl std::fmt::Debug for SimCustomizer {
     }
 }
 
+/// The `format` of a dry-run's JSON ([`DryRun`]): `seed`, `run` (the executor's report),
+/// `world` (what the simulated world saw), `stations`, `success`, `problems`, `warnings`.
+/// Version 2: a placement says its `outcome` in its nest and its `height`, plates let go into
+/// storage are `world.stored` and over nothing `world.loose`, placements are counted a success
+/// when seated, and `problems` name the outcomes (version 1 had one `placement-out-of-tolerance`).
+pub const FORMAT: &str = "labflow-dry-run/2";
+
+/// The `format` of a Monte Carlo's JSON ([`MonteCarlo`]): the fields of [`MonteCarlo`], rates as
+/// fractions, intervals as `[low, high]`, errors in mm and degrees, durations in seconds.
+/// Version 2: the placement rate counts seated plates (version 1 counted those within
+/// tolerance, now `tolerance_rate`), stations count each outcome, `stored` and `loose` plates.
+pub const MONTE_CARLO_FORMAT: &str = "labflow-monte-carlo/2";
+
 /// One dry-run: what the executor did and what the simulated world saw.
 #[derive(Clone, Debug, Serialize)]
 pub struct DryRun {
+    /// [`FORMAT`].
+    pub format: &'static str,
     pub seed: u64,
     pub run: RunReport,
     pub world: SimReport,
@@ -44,9 +59,95 @@ pub struct DryRun {
     /// The protocol did all it set out to: no failure stopped it or sent it into a `recover`
     /// block, every plate let go at a station seated in its nest and none was let go over no
     /// nest or storage, every pick held and every part went into its right bin. Whether each
-    /// placement was also within the station's tolerance is reported beside it, not counted here.
+    /// placement was also within the station's tolerance is reported beside it (and a seated
+    /// one outside it in `warnings`), not counted here.
     pub success: bool,
+    /// What kept a run that finished from succeeding, each once (empty when it succeeded or
+    /// when a failure stopped it: the failure is in `run.failure`).
+    pub problems: Vec<Problem>,
     pub warnings: Vec<String>,
+}
+
+/// Why a run that finished did not succeed. The placements' are their outcomes
+/// (`labflow_drivers::model::Seating`), each a failure of its own kind: a plate that did not seat
+/// in its nest is not where the next step expects it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Problem {
+    /// A plate came to rest on its nest's chamfer, cocked: let go just beyond the capture.
+    PlacementPartial,
+    /// A plate was let go beside its nest, beyond the capture's lead-in.
+    PlacementMissed,
+    /// A plate was let go higher above its nest than the nest's walls stand: it fell onto them.
+    PlacementDroppedHigh,
+    /// A plate was driven into its nest: let go below its seat.
+    PlacementCrashed,
+    /// A plate was let go over no nest and no storage.
+    PlateLoose,
+    /// A pick closed on nothing, or away from what it was sent for.
+    PickMissed,
+    /// A part went into another bin than its label's, or was dropped away from every bin.
+    WrongBin,
+    /// A failure happened and a `recover` block handled it.
+    Recovered,
+}
+
+impl Problem {
+    pub fn describe(self) -> &'static str {
+        match self {
+            Problem::PlacementPartial => "plates left cocked on their nest's chamfer",
+            Problem::PlacementMissed => "plates that missed their nest",
+            Problem::PlacementDroppedHigh => "plates let go too high above their nest",
+            Problem::PlacementCrashed => "plates driven into their nest",
+            Problem::PlateLoose => "plates let go over no nest or storage",
+            Problem::PickMissed => "picks that missed",
+            Problem::WrongBin => "parts in the wrong bin or dropped",
+            Problem::Recovered => "failures that recover blocks handled",
+        }
+    }
+
+    /// Whether the run's result is wrong, not only its path: a part put where it does not
+    /// belong, a plate that did not seat. A handled failure is the protocol doing what it says;
+    /// the command still exits 0.
+    pub fn is_wrong_result(self) -> bool {
+        !matches!(self, Problem::Recovered)
+    }
+}
+
+impl DryRun {
+    /// Whether the run ended wrongly: a failure stopped it, or a plate, a pick or a part ended
+    /// where it must not (the dry-run command exits 1 then).
+    pub fn failed(&self) -> bool {
+        self.run.failure.is_some() || self.problems.iter().any(|p| p.is_wrong_result())
+    }
+}
+
+/// What kept a run from succeeding, in a fixed order.
+fn problems(run: &RunReport, world: &SimReport) -> Vec<Problem> {
+    let mut out = Vec::new();
+    for (outcome, problem) in [
+        (Seating::Partial, Problem::PlacementPartial),
+        (Seating::Missed, Problem::PlacementMissed),
+        (Seating::DroppedHigh, Problem::PlacementDroppedHigh),
+        (Seating::Crashed, Problem::PlacementCrashed),
+    ] {
+        if world.placements.iter().any(|p| p.outcome == outcome) {
+            out.push(problem);
+        }
+    }
+    if !world.loose.is_empty() {
+        out.push(Problem::PlateLoose);
+    }
+    if world.picks.iter().any(|p| !p.held) {
+        out.push(Problem::PickMissed);
+    }
+    if world.sorted.iter().any(|s| !s.correct) {
+        out.push(Problem::WrongBin);
+    }
+    if run.recovered > 0 {
+        out.push(Problem::Recovered);
+    }
+    out
 }
 
 /// Runs the plan once against a simulated lab built from its own lab description.
@@ -65,8 +166,16 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
                 recoverable: false,
             };
             let run = RunReport { failure: Some(failure), ..RunReport::default() };
-            let world = SimReport::default();
-            return DryRun { seed: options.sim.seed, run, world, stations: BTreeMap::new(), success: false, warnings: Vec::new() };
+            return DryRun {
+                format: FORMAT,
+                seed: options.sim.seed,
+                run,
+                world: SimReport::default(),
+                stations: BTreeMap::new(),
+                success: false,
+                problems: Vec::new(),
+                warnings: Vec::new(),
+            };
         }
     };
     let mut sim = SimLab::new(&plan.lab, options.sim.clone());
@@ -88,12 +197,8 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
         executor.run().await
     });
     let world = sim.report();
-    let success = run.failure.is_none()
-        && run.recovered == 0
-        && world.placements.iter().all(|p| p.outcome == Seating::Seated)
-        && world.loose.is_empty()
-        && world.picks.iter().all(|p| p.held)
-        && world.sorted.iter().all(|s| s.correct);
+    let problems = problems(&run, &world);
+    let success = run.failure.is_none() && problems.is_empty();
     let mut warnings = Vec::new();
     for (arm, fraction) in &run.reach_used {
         if *fraction > 0.95 {
@@ -103,8 +208,82 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
     if sim.devices.refused() > 0 {
         warnings.push(format!("the limiter refused {} command(s)", sim.devices.refused()));
     }
+    let outside = world.placements.iter().filter(|p| p.outcome == Seating::Seated && !p.within_tolerance).count();
+    if outside > 0 {
+        warnings.push(format!(
+            "{outside} placement(s) seated in the nest but let go outside the station's tolerance: the nest forgave what the protocol asked for"
+        ));
+    }
     let stations = per_station([&world]);
-    DryRun { seed: options.sim.seed, run, world, stations, success, warnings }
+    DryRun { format: FORMAT, seed: options.sim.seed, run, world, stations, success, problems, warnings }
+}
+
+/// The errors of the picks that held, named as the studies name them: per axis (the mean of
+/// the absolute error along x and along y), Euclidean (the mean distance in the plane), and the
+/// repeatability (the spread of picks of one object about that object's own mean, pooled).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct PickStats {
+    pub picks: usize,
+    pub held: usize,
+    /// Mean |error| along x and along y, mm.
+    pub mean_abs_x_mm: f64,
+    pub mean_abs_y_mm: f64,
+    /// Mean and standard deviation of the Euclidean error in the plane, mm.
+    pub mean_mm: f64,
+    pub sd_mm: f64,
+    /// Pooled standard deviation about each object's mean, along x and y, mm, over the objects
+    /// picked more than once (`None` when none was).
+    pub repeatability_x_mm: Option<f64>,
+    pub repeatability_y_mm: Option<f64>,
+}
+
+/// Statistics of picks, each with the run it was in (repeated picks of one object are those of
+/// one run with the same `object`).
+pub fn pick_stats<'a>(picks: impl IntoIterator<Item = (u64, &'a Pick)>) -> Option<PickStats> {
+    let picks: Vec<(u64, &Pick)> = picks.into_iter().collect();
+    if picks.is_empty() {
+        return None;
+    }
+    let held: Vec<&(u64, &Pick)> = picks.iter().filter(|(_, p)| p.held).collect();
+    let n = held.len().max(1) as f64;
+    let mean_abs = |f: fn(&Pick) -> f64| held.iter().map(|(_, p)| f(p).abs()).sum::<f64>() / n;
+    let errors: Vec<f64> = held.iter().map(|(_, p)| p.error.get()).collect();
+    let mean_mm = mean(&errors);
+    let sd_mm =
+        if errors.len() > 1 { (errors.iter().map(|e| (e - mean_mm).powi(2)).sum::<f64>() / (errors.len() - 1) as f64).sqrt() } else { 0.0 };
+    // Pooled within-object variance: Σ over objects of Σ (e − ē)², over Σ (n − 1).
+    let mut groups: BTreeMap<(u64, usize), Vec<&Pick>> = BTreeMap::new();
+    for (run, pick) in &held {
+        if let Some(object) = pick.object {
+            groups.entry((*run, object)).or_default().push(pick);
+        }
+    }
+    let pooled = |f: fn(&Pick) -> f64| {
+        let (mut squares, mut dof) = (0.0, 0usize);
+        for group in groups.values().filter(|g| g.len() > 1) {
+            let m = group.iter().map(|p| f(p)).sum::<f64>() / group.len() as f64;
+            squares += group.iter().map(|p| (f(p) - m).powi(2)).sum::<f64>();
+            dof += group.len() - 1;
+        }
+        (dof > 0).then(|| (squares / dof as f64).sqrt())
+    };
+    Some(PickStats {
+        picks: picks.len(),
+        held: held.len(),
+        mean_abs_x_mm: mean_abs(|p| p.error_x.get()),
+        mean_abs_y_mm: mean_abs(|p| p.error_y.get()),
+        mean_mm,
+        sd_mm,
+        repeatability_x_mm: pooled(|p| p.error_x.get()),
+        repeatability_y_mm: pooled(|p| p.error_y.get()),
+    })
+}
+
+impl DryRun {
+    /// The statistics of this run's picks.
+    pub fn pick_stats(&self) -> Option<PickStats> {
+        pick_stats(self.world.picks.iter().map(|p| (self.seed, p)))
+    }
 }
 
 /// The placements at one station, over one run or many: how each came to rest, and their errors.
@@ -136,6 +315,8 @@ pub struct StationStats {
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct MonteCarlo {
+    /// [`MONTE_CARLO_FORMAT`].
+    pub format: &'static str,
     pub runs: usize,
     /// Runs that ended with every plate seated, every pick and part good and no unhandled
     /// failure.
@@ -154,6 +335,8 @@ pub struct MonteCarlo {
     /// Plates let go into storage, and over no nest or storage, over all runs.
     pub stored: usize,
     pub loose: usize,
+    /// Over all picks of all runs (repeated picks of one object within one run).
+    pub picks: Option<PickStats>,
     /// Runs stopped by an unhandled failure, by failure kind.
     pub failures: BTreeMap<String, usize>,
     /// Failures `recover` blocks handled, by kind.
@@ -267,6 +450,7 @@ pub fn summarize(results: &[DryRun]) -> MonteCarlo {
     let within_tolerance: usize = stations.values().map(|s| s.within_tolerance).sum();
     let durations: Vec<f64> = results.iter().map(|r| r.run.duration).collect();
     MonteCarlo {
+        format: MONTE_CARLO_FORMAT,
         runs,
         successful_runs,
         run_rate: successful_runs as f64 / runs.max(1) as f64,
@@ -280,12 +464,21 @@ pub fn summarize(results: &[DryRun]) -> MonteCarlo {
         stations,
         stored: results.iter().map(|r| r.world.stored.len()).sum(),
         loose: results.iter().map(|r| r.world.loose.len()).sum(),
+        picks: pick_stats(results.iter().flat_map(|r| r.world.picks.iter().map(move |p| (r.seed, p)))),
         failures,
         recovered,
         unfired,
         duration_mean: mean(&durations),
         duration_min: if durations.is_empty() { 0.0 } else { durations.iter().copied().fold(f64::INFINITY, f64::min) },
         duration_max: durations.iter().copied().fold(0.0, f64::max),
+    }
+}
+
+impl MonteCarlo {
+    /// Whether the success rate is at least `required` with 95 % confidence: the lower bound of
+    /// its Wilson interval is not under it.
+    pub fn meets(&self, required: f64) -> bool {
+        self.run_interval.0 >= required
     }
 }
 

@@ -5,7 +5,7 @@ use labflow_check::loader::{DiskFileSystem, FileSystem};
 use labflow_check::plan::{Plan, Rough};
 use labflow_drivers::model::Seating;
 use labflow_drivers::sim::{Fault, FaultKind, FaultWhen, SimConfig};
-use labflow_runtime::dryrun::{dry_run, monte_carlo, DryRun, DryRunOptions};
+use labflow_runtime::dryrun::{dry_run, monte_carlo, DryRun, DryRunOptions, Problem};
 use std::path::Path;
 
 struct NoFiles;
@@ -543,6 +543,8 @@ fn a_plate_let_go_within_the_nests_capture_seats_outside_its_tolerance() {
     assert_eq!(p.outcome, Seating::Seated);
     assert!(!p.within_tolerance);
     assert!(result.success, "a seated plate is a successful placement");
+    assert!(result.problems.is_empty() && !result.failed(), "{:?}", result.problems);
+    assert!(result.warnings.iter().any(|w| w.starts_with("1 placement(s) seated in the nest but let go outside")), "{:?}", result.warnings);
     let s = &result.stations["sealer"];
     assert_eq!((s.placements, s.seated, s.within_tolerance), (1, 1, 0));
 }
@@ -566,6 +568,13 @@ fn beyond_the_capture_a_plate_sits_on_the_chamfer_then_misses_the_nest() {
         assert!((p.position_error.get() - mm).abs() < 1e-6 && (p.angle_error.get() - deg).abs() < 1e-6, "{offset}: {p:?}");
         assert_eq!(p.outcome, outcome, "{offset}");
         assert_eq!(result.success, outcome == Seating::Seated, "{offset}");
+        let problem = match outcome {
+            Seating::Seated => None,
+            Seating::Partial => Some(Problem::PlacementPartial),
+            _ => Some(Problem::PlacementMissed),
+        };
+        assert_eq!(result.problems, problem.into_iter().collect::<Vec<_>>(), "{offset}");
+        assert_eq!(result.failed(), outcome != Seating::Seated, "{offset}");
     }
 }
 
@@ -583,10 +592,12 @@ fn a_deliberate_drop_height_is_no_placement_error_until_it_is_higher_than_the_ne
     let p = &result.world.placements[0];
     assert!(p.position_error.get() < 1e-6 && (p.height.get() - 12.0).abs() < 1e-6, "{p:?}");
     assert_eq!(p.outcome, Seating::DroppedHigh);
-    assert!(!result.success);
+    assert_eq!(result.problems, [Problem::PlacementDroppedHigh]);
+    assert!(!result.success && result.failed());
     // 3 mm below the seat: the arm drove the plate into the nest.
     let result = release_at_sealer("z: -3 mm");
     assert_eq!(result.world.placements[0].outcome, Seating::Crashed);
+    assert_eq!(result.problems, [Problem::PlacementCrashed]);
     assert!(!result.success);
 }
 
@@ -600,6 +611,7 @@ fn a_plate_let_go_beside_every_nest_and_storage_is_loose() {
     let loose = &result.world.loose[0];
     assert_eq!((loose.arm.as_str(), loose.nearest.as_deref()), ("r1", Some("sealer")));
     assert!((loose.distance.get() - 60.0).abs() < 1e-6, "{loose:?}");
+    assert_eq!(result.problems, [Problem::PlateLoose]);
     assert!(!result.success);
 }
 
