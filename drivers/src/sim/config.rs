@@ -16,6 +16,24 @@ pub const SCANNER_PRESS_SIGMA_MM: f64 = 1.73;
 /// error of 3.94 mm per axis is σ·√(π/2) = 4.94 mm, and the study measured 4.88 mm.
 pub const LANDMARK_SIGMA_MM: f64 = 3.53;
 
+/// The share of touch contacts that are gross errors: 1 in 5,000 (0.02 %). A touch probe's
+/// contact is where its velocity reaches zero under impedance control; now and then it stops
+/// short of the face, on a burr, a drop of liquid or a cable on the instrument, or on a stall
+/// the controller reads as contact. The CMC study mentions such outliers without a rate, so
+/// this is an engineering estimate, bounded by what the study saw: a six-touch localization
+/// meets one with probability 1 − (1 − 1/5000)⁶ = 0.12 %, so the published five-cycle stress
+/// test (15 localizations, no failed placement) meets none in 98.2 % of its repeats, and one
+/// of its 21 CV + touch trials in 2.5 %. Each is the contact registered
+/// [`TOUCH_OUTLIER_MM`] short along the approach.
+pub const TOUCH_OUTLIERS: f64 = 0.0002;
+
+/// How far short of the face a gross touch error stops: uniform from 1 mm to 5 mm (the probe
+/// tip's radius, the size of what a 10 mm ball can rest on instead of the face). Through the
+/// fit, an error this size on one of the front face's two points (80 mm apart in
+/// `protocols/cmc.lab`) turns the fitted instrument by 0.7° to 3.6°, which moves a handover
+/// 150 mm from the marker by 2 to 9 mm: most such placements miss their nest.
+pub const TOUCH_OUTLIER_MM: (f64, f64) = (1.0, 5.0);
+
 /// Noise and disturbance figures. The defaults are the ones the reference studies report.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SimConfig {
@@ -36,6 +54,9 @@ pub struct SimConfig {
     /// Standard deviation of a touch contact, mm; `None` uses each probe's declared `noise` (the
     /// figure the checker's W0308 prediction uses too).
     pub touch_sigma_mm: Option<f64>,
+    /// The share of touch contacts that stop short of the face by a gross error
+    /// ([`TOUCH_OUTLIERS`], by [`TOUCH_OUTLIER_MM`]).
+    pub touch_outliers: f64,
     /// Standard deviation of where an arm ends up, mm (repeatability).
     pub arm_sigma_mm: f64,
     /// How far each arm's true mount is from its declared one: ±mm per axis (the cell's
@@ -82,6 +103,7 @@ impl Default for SimConfig {
             marker_mm: 4.0,
             marker_deg: 1.0,
             touch_sigma_mm: None,
+            touch_outliers: TOUCH_OUTLIERS,
             arm_sigma_mm: 0.05,
             mount_mm: 0.5,
             qr_pixel_sigma: 0.5,
@@ -116,6 +138,7 @@ impl SimConfig {
             marker_mm: 0.0,
             marker_deg: 0.0,
             touch_sigma_mm: Some(0.0),
+            touch_outliers: 0.0,
             arm_sigma_mm: 0.0,
             mount_mm: 0.0,
             qr_pixel_sigma: 0.0,

@@ -382,7 +382,15 @@ impl TouchProbe for SimProbe {
             let (result, seconds, tip) = match best {
                 Some((s, contact)) if !world.fault(FaultKind::NoContact) => {
                     let sigma = world.config.touch_sigma_mm.unwrap_or(self.noise.get());
-                    let noisy = contact + world.normal_vector(sigma);
+                    let mut noisy = contact + world.normal_vector(sigma);
+                    // Now and then a contact stops short of the face (a burr, a drop, a stall):
+                    // back along the approach by a few millimetres.
+                    let outliers = world.config.touch_outliers;
+                    if outliers > 0.0 && world.chance(outliers) {
+                        let (lo, hi) = super::config::TOUCH_OUTLIER_MM;
+                        let short = lo + (hi - lo) * (world.uniform(0.5) + 0.5);
+                        noisy -= dir_w * short;
+                    }
                     (Ok(base.inverse() * noisy), Millimetres::new(s) / speed + Seconds::new(1.0), base.inverse() * contact)
                 }
                 _ => (

@@ -710,3 +710,72 @@ fn two_arms_placing_at_once_are_each_judged_at_their_own_station() {
         assert!(result.world.loose.is_empty());
     }
 }
+
+// --- touches that stop short --------------------------------------------------------------------
+
+/// One station on a table, its marker's top face probed straight down.
+const PROBED: &str = r#"
+use std::arms::ur5e
+lab cell {
+  arm r1: ur5e { mount: pose() in world, tool: probe { tip: 10 mm, stem: 30 mm } }
+  station a {
+    at: pose(x: 450 mm, z: 100 mm) in world
+    marker: aruco(id: 1, size: 30 mm, dict: "4x4_50")
+    touch in marker {
+      top: (10, 10, 0) mm, (90, 10, 0) mm, (50, 80, 0) mm
+      front: (10, -5, -20) mm, (90, -5, -20) mm
+      side: (105, 40, -20) mm
+    }
+  }
+}
+"#;
+
+/// `n` touches straight down onto the top face of `a`, 40 mm above its touch point (50, 80, 0)
+/// in the marker frame: each contact, and the true one (the tip's centre one radius above the
+/// face).
+fn touches(config: SimConfig, n: usize) -> (Vec<nalgebra::Point3<f64>>, nalgebra::Point3<f64>) {
+    use labflow_drivers::sim::devices::SimProbe;
+    use labflow_drivers::traits::TouchProbe;
+    use labflow_drivers::units::{Millimetres, MillimetresPerSecond, Newtons};
+    let plan = plan_source(&format!("{PROBED}\nprotocol p() {{ }}"));
+    let sim = labflow_drivers::sim::SimLab::new(&plan.lab, config);
+    let world_from_marker = sim.world.lock().expect("the world").world_from_marker("a").expect("placed");
+    let on_face = world_from_marker * nalgebra::Point3::new(50.0, 80.0, 0.0);
+    let truth = on_face + nalgebra::Vector3::new(0.0, 0.0, 5.0);
+    let probe =
+        SimProbe { arm: "r1".to_string(), tip_radius: Millimetres::new(5.0), noise: Millimetres::new(0.0), world: sim.world.clone() };
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().start_paused(true).build().expect("a runtime");
+    let down = nalgebra::Unit::new_normalize(nalgebra::Vector3::new(0.0, 0.0, -1.0));
+    let start = on_face + nalgebra::Vector3::new(0.0, 0.0, 40.0);
+    let contacts = (0..n)
+        .map(|_| {
+            runtime
+                .block_on(probe.guarded_move(&start, &down, Millimetres::new(60.0), MillimetresPerSecond::new(10.0), Newtons::new(5.0)))
+                .expect("a contact")
+        })
+        .collect();
+    (contacts, truth)
+}
+
+#[test]
+fn a_gross_touch_error_stops_short_of_the_face_by_one_to_five_millimetres() {
+    // Without outliers (and without noise) every contact is the truth.
+    let (contacts, truth) = touches(SimConfig { touch_outliers: 0.0, ..SimConfig::exact(3) }, 50);
+    assert!(contacts.iter().all(|c| (c - truth).norm() < 1e-9), "{contacts:?} {truth}");
+    // With every contact an outlier, each stops short: above the face, straight back along the
+    // approach, by 1 to 5 mm.
+    let (contacts, truth) = touches(SimConfig { touch_outliers: 1.0, ..SimConfig::exact(3) }, 200);
+    for c in &contacts {
+        let d = c - truth;
+        assert!(d.x.abs() < 1e-9 && d.y.abs() < 1e-9 && (1.0..=5.0).contains(&d.z), "{d:?}");
+    }
+    // Spread over the range: the mean of a uniform on [1, 5] is 3 mm, its σ 4/√12 = 1.155 mm, so
+    // the mean of 200 is within 3 ± 4 × 1.155/√200 = 3 ± 0.33 mm.
+    let mean = contacts.iter().map(|c| (c - truth).z).sum::<f64>() / 200.0;
+    assert!((mean - 3.0).abs() < 0.33, "{mean}");
+    // At 10 %, the share of 2,000 contacts that stopped short is within 0.1 ± 4 × √(0.1 × 0.9 /
+    // 2000) = 0.1 ± 0.027.
+    let (contacts, truth) = touches(SimConfig { touch_outliers: 0.1, ..SimConfig::exact(3) }, 2000);
+    let short = contacts.iter().filter(|c| (*c - truth).norm() > 0.5).count() as f64 / 2000.0;
+    assert!((short - 0.1).abs() < 0.027, "{short}");
+}
