@@ -135,22 +135,25 @@ pub fn render_monte_carlo(mc: &MonteCarlo) -> String {
         pct(mc.run_interval.0),
         pct(mc.run_interval.1)
     );
-    if mc.placements > 0 {
+    if mc.placements + mc.loose > 0 {
+        let loose = if mc.loose > 0 { format!(", {} of them over no nest", mc.loose) } else { String::new() };
         let _ = writeln!(
             out,
-            "placements: {} seated of {} ({}, 95% interval {} to {}); {} within tolerance ({})",
+            "placements: {} seated of {} plates let go{loose} ({}, 95% interval {} to {}); {} within tolerance ({})",
             mc.seated,
-            mc.placements,
+            mc.placements + mc.loose,
             pct(mc.placement_rate),
             pct(mc.placement_interval.0),
             pct(mc.placement_interval.1),
             mc.within_tolerance,
             pct(mc.tolerance_rate)
         );
-        station_table(&mut out, &mc.stations, true);
+        if mc.placements > 0 {
+            station_table(&mut out, &mc.stations, true);
+        }
     }
-    if mc.stored > 0 || mc.loose > 0 {
-        let _ = writeln!(out, "plates stored: {}; let go over no nest or storage: {}", mc.stored, mc.loose);
+    if mc.stored > 0 {
+        let _ = writeln!(out, "plates put into storage: {}", mc.stored);
     }
     if let Some(stats) = &mc.picks {
         out.push_str(&render_picks(stats));

@@ -303,8 +303,12 @@ fn a_dry_run_whose_plates_miss_their_nests_exits_one() {
     // Every plate is let go 20 mm beside the handover: beyond the partial band of every
     // station's nest (1.25 × its 2 to 4 mm capture) whatever the noise, so the run finishes and
     // still fails, and says how each plate came to rest.
-    let file =
-        variant("cmc.lab", "offset_place.lab", "place plate at s.handover with r2", "place plate at s.handover + offset(x: 20 mm) with r2");
+    let file = variant(
+        "cmc.lab",
+        "offset_place.lab",
+        "place plate at s.handover + offset(z: 2 mm) with r2",
+        "place plate at s.handover + offset(x: 20 mm, z: 2 mm) with r2",
+    );
     let out = labflow(&["dry-run", file.to_str().expect("utf-8"), "--param", "cycles=1", "--no-timeline", "--format", "json"]);
     assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
@@ -328,8 +332,12 @@ fn a_dry_run_whose_plates_miss_their_nests_exits_one() {
 fn a_dry_run_that_drops_its_plates_from_high_above_the_nests_says_so() {
     // 30 mm above the handover is three times the height a nest's walls stand: each plate falls
     // onto its nest, however well aimed in the plane.
-    let file =
-        variant("cmc.lab", "high_place.lab", "place plate at s.handover with r2", "place plate at s.handover + offset(z: 30 mm) with r2");
+    let file = variant(
+        "cmc.lab",
+        "high_place.lab",
+        "place plate at s.handover + offset(z: 2 mm) with r2",
+        "place plate at s.handover + offset(z: 30 mm) with r2",
+    );
     let out = labflow(&["dry-run", file.to_str().expect("utf-8"), "--param", "cycles=1", "--no-timeline", "--format", "json"]);
     assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");

@@ -323,13 +323,17 @@ pub struct MonteCarlo {
     pub successful_runs: usize,
     pub run_rate: f64,
     pub run_interval: (f64, f64),
-    /// Over all placements at stations of all runs: how many, how many seated (the success
-    /// rate and its interval count those) and how many within tolerance.
+    /// Over all placements at stations of all runs: how many, how many seated and how many
+    /// within tolerance.
     pub placements: usize,
     pub seated: usize,
     pub within_tolerance: usize,
+    /// The success rate of placements and its interval: the plates seated, of every plate let go
+    /// but those put into storage (the placements at stations and the `loose` plates, let go
+    /// over no nest at all, which are failed placements too).
     pub placement_rate: f64,
     pub placement_interval: (f64, f64),
+    /// The share of the same plates let go within their station's tolerance.
     pub tolerance_rate: f64,
     pub stations: BTreeMap<String, StationStats>,
     /// Plates let go into storage, and over no nest or storage, over all runs.
@@ -448,6 +452,7 @@ pub fn summarize(results: &[DryRun]) -> MonteCarlo {
     let placements: usize = stations.values().map(|s| s.placements).sum();
     let seated: usize = stations.values().map(|s| s.seated).sum();
     let within_tolerance: usize = stations.values().map(|s| s.within_tolerance).sum();
+    let loose: usize = results.iter().map(|r| r.world.loose.len()).sum();
     let durations: Vec<f64> = results.iter().map(|r| r.run.duration).collect();
     MonteCarlo {
         format: MONTE_CARLO_FORMAT,
@@ -458,12 +463,12 @@ pub fn summarize(results: &[DryRun]) -> MonteCarlo {
         placements,
         seated,
         within_tolerance,
-        placement_rate: seated as f64 / placements.max(1) as f64,
-        placement_interval: wilson(seated, placements),
-        tolerance_rate: within_tolerance as f64 / placements.max(1) as f64,
+        placement_rate: seated as f64 / (placements + loose).max(1) as f64,
+        placement_interval: wilson(seated, placements + loose),
+        tolerance_rate: within_tolerance as f64 / (placements + loose).max(1) as f64,
         stations,
         stored: results.iter().map(|r| r.world.stored.len()).sum(),
-        loose: results.iter().map(|r| r.world.loose.len()).sum(),
+        loose,
         picks: pick_stats(results.iter().flat_map(|r| r.world.picks.iter().map(move |p| (r.seed, p)))),
         failures,
         recovered,

@@ -137,7 +137,8 @@ fn a_plate_let_go_high_above_its_nest_is_dropped_there_not_placed() {
     // succeed. The height is no error in the nest's plane: there the error is the localization's
     // alone, the few millimetres the placements below show.
     let source = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab")).expect("readable");
-    let dropped = source.replacen("place plate at s.handover with r2", "place plate at s.handover + offset(z: 250 mm) with r2", 1);
+    let dropped =
+        source.replacen("place plate at s.handover + offset(z: 2 mm) with r2", "place plate at s.handover + offset(z: 250 mm) with r2", 1);
     assert_ne!(dropped, source);
     let result = run(&plan_source(&dropped), SimConfig::default());
     assert_eq!(result.world.placements.len(), 15, "every release over a nest is judged there");
