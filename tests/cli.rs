@@ -299,21 +299,54 @@ fn variant(example: &str, name: &str, from: &str, to: &str) -> std::path::PathBu
 }
 
 #[test]
-fn a_dry_run_that_places_outside_tolerance_exits_one() {
-    // Every plate is let go 20 mm beside the handover: far outside every station's tolerance
-    // (1 to 2 mm) whatever the noise, so the run finishes and still fails.
-    let file =
-        variant("cmc.lab", "offset_place.lab", "place plate at s.handover with r2", "place plate at s.handover + offset(x: 20 mm) with r2");
+fn a_dry_run_whose_plates_miss_their_nests_exits_one() {
+    // Every plate is let go 20 mm beside the handover: beyond the partial band of every
+    // station's nest (1.25 × its 2 to 4 mm capture) whatever the noise, so the run finishes and
+    // still fails, and says how each plate came to rest.
+    let file = variant(
+        "cmc.lab",
+        "offset_place.lab",
+        "place plate at s.handover + offset(z: 2 mm) with r2",
+        "place plate at s.handover + offset(x: 20 mm, z: 2 mm) with r2",
+    );
     let out = labflow(&["dry-run", file.to_str().expect("utf-8"), "--param", "cycles=1", "--no-timeline", "--format", "json"]);
     assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
-    assert_eq!(report["format"], "labflow-dry-run/1");
+    assert_eq!(report["format"], "labflow-dry-run/2");
     assert!(report["run"]["failure"].is_null(), "it finished: {}", report["run"]["failure"]);
     assert_eq!(report["success"], false);
-    assert_eq!(report["problems"], serde_json::json!(["placement-out-of-tolerance"]));
+    assert_eq!(report["problems"], serde_json::json!(["placement-missed"]));
+    let placements = report["world"]["placements"].as_array().expect("placements");
+    assert_eq!(placements.len(), 3);
+    assert!(placements.iter().all(|p| p["outcome"] == "missed" && p["within_tolerance"] == false), "{placements:?}");
+    // The rack took the plate back at the end of the cycle: stored, not a placement.
+    assert_eq!(report["world"]["stored"].as_array().map(|s| s.len()), Some(1));
     let text = labflow(&["dry-run", file.to_str().expect("utf-8"), "--param", "cycles=1", "--no-timeline"]);
     assert_eq!(text.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&text.stdout).contains("finished, with placements out of tolerance"));
+    let stdout = String::from_utf8_lossy(&text.stdout);
+    assert!(stdout.contains("finished, with plates that missed their nest"), "{stdout}");
+    assert!(stdout.contains("placements: 0 of 3 seated, 0 within tolerance"), "{stdout}");
+}
+
+#[test]
+fn a_dry_run_that_drops_its_plates_from_high_above_the_nests_says_so() {
+    // 30 mm above the handover is three times the height a nest's walls stand: each plate falls
+    // onto its nest, however well aimed in the plane.
+    let file = variant(
+        "cmc.lab",
+        "high_place.lab",
+        "place plate at s.handover + offset(z: 2 mm) with r2",
+        "place plate at s.handover + offset(z: 30 mm) with r2",
+    );
+    let out = labflow(&["dry-run", file.to_str().expect("utf-8"), "--param", "cycles=1", "--no-timeline", "--format", "json"]);
+    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(report["problems"], serde_json::json!(["placement-dropped-high"]));
+    let placements = report["world"]["placements"].as_array().expect("placements");
+    assert!(placements.iter().all(|p| p["outcome"] == "dropped-high"), "{placements:?}");
+    let text = labflow(&["dry-run", file.to_str().expect("utf-8"), "--param", "cycles=1", "--no-timeline"]);
+    let stdout = String::from_utf8_lossy(&text.stdout);
+    assert!(stdout.contains("finished, with plates let go too high above their nest"), "{stdout}");
 }
 
 #[test]
@@ -356,6 +389,6 @@ fn require_gates_on_the_lower_bound_of_the_success_rate() {
     }
     let json = labflow(&["dry-run", path, "--runs", "3", "--format", "json"]);
     let mc: serde_json::Value = serde_json::from_slice(&json.stdout).expect("JSON");
-    assert_eq!(mc["format"], "labflow-monte-carlo/1");
+    assert_eq!(mc["format"], "labflow-monte-carlo/2");
     assert_eq!(mc["successful_runs"], 3);
 }

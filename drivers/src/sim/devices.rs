@@ -186,6 +186,7 @@ impl Gripper for SimGripper {
         take(Seconds::new(0.5)).await;
         let mut world = lock(&self.world);
         let (item, station, step) = world.take_intent(&self.arm, false);
+        world.placed_at.insert(self.arm.clone(), None);
         let held = world.arms.get(&self.arm).and_then(|a| a.holding.clone().map(|h| (h, a.item.clone())));
         if let Some(station) = &station {
             world.operate(station, Operation::Place, step);
@@ -200,7 +201,10 @@ impl Gripper for SimGripper {
             }
         }
         match held {
-            Held::Plate => world.judge_release(&self.arm),
+            Held::Plate => {
+                let placed_at = world.judge_release(&self.arm);
+                world.placed_at.insert(self.arm.clone(), placed_at);
+            }
             Held::Part { label } => {
                 let tool = world.arms.get(&self.arm).map(|a| a.pose.translation.vector).unwrap_or_default();
                 let nearest = world
@@ -400,7 +404,15 @@ impl TouchProbe for SimProbe {
             let (result, seconds, tip) = match best {
                 Some((s, contact)) if !world.fault(FaultKind::NoContact) => {
                     let sigma = world.config.touch_sigma_mm.unwrap_or(self.noise.get());
-                    let noisy = contact + world.normal_vector(sigma);
+                    let mut noisy = contact + world.normal_vector(sigma);
+                    // Now and then a contact stops short of the face (a burr, a drop, a stall):
+                    // back along the approach by a few millimetres.
+                    let outliers = world.config.touch_outliers;
+                    if outliers > 0.0 && world.chance(outliers) {
+                        let (lo, hi) = super::config::TOUCH_OUTLIER_MM;
+                        let short = lo + (hi - lo) * (world.uniform(0.5) + 0.5);
+                        noisy -= dir_w * short;
+                    }
                     (Ok(base.inverse() * noisy), Millimetres::new(s) / speed + Seconds::new(1.0), base.inverse() * contact)
                 }
                 _ => (
@@ -592,9 +604,6 @@ impl Instrument for SimInstrument {
             let Some(action) = world.lab.station(&self.station).and_then(|s| s.action(name)).map(|a| a.duration) else {
                 return Err(DriverError::Unsupported { device: self.station.clone(), what: format!("the action `{name}`") });
             };
-            if name == "receive" && !world.receiving.contains(&self.station) {
-                world.receiving.push(self.station.clone());
-            }
             let role = world.lab.station(&self.station).and_then(|s| s.action(name)).and_then(|a| a.role);
             if let Some(role) = role {
                 let step = world.current_step();

@@ -6,7 +6,8 @@
 
 use crate::exec::{ExecOptions, Executor, RunReport};
 use labflow_check::plan::Plan;
-use labflow_drivers::sim::{Pick, SimConfig, SimLab, SimReport};
+use labflow_drivers::model::Seating;
+use labflow_drivers::sim::{Pick, Placement, SimConfig, SimLab, SimReport};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -32,14 +33,18 @@ impl std::fmt::Debug for SimCustomizer {
     }
 }
 
-/// The `format` of a dry-run's JSON ([`DryRun`]). Version 1: `seed`, `run` (the executor's
-/// report), `world` (what the simulated world saw), `success`, `problems`, `warnings`.
-pub const FORMAT: &str = "labflow-dry-run/1";
+/// The `format` of a dry-run's JSON ([`DryRun`]): `seed`, `run` (the executor's report),
+/// `world` (what the simulated world saw), `stations`, `success`, `problems`, `warnings`.
+/// Version 2: a placement says its `outcome` in its nest and its `height`, plates let go into
+/// storage are `world.stored` and over nothing `world.loose`, placements are counted a success
+/// when seated, and `problems` name the outcomes (version 1 had one `placement-out-of-tolerance`).
+pub const FORMAT: &str = "labflow-dry-run/2";
 
-/// The `format` of a Monte Carlo's JSON ([`MonteCarlo`]). Version 1: the fields of
-/// [`MonteCarlo`], rates as fractions, intervals as `[low, high]`, errors in mm and degrees,
-/// durations in seconds.
-pub const MONTE_CARLO_FORMAT: &str = "labflow-monte-carlo/1";
+/// The `format` of a Monte Carlo's JSON ([`MonteCarlo`]): the fields of [`MonteCarlo`], rates as
+/// fractions, intervals as `[low, high]`, errors in mm and degrees, durations in seconds.
+/// Version 2: the placement rate counts seated plates (version 1 counted those within
+/// tolerance, now `tolerance_rate`), stations count each outcome, `stored` and `loose` plates.
+pub const MONTE_CARLO_FORMAT: &str = "labflow-monte-carlo/2";
 
 /// One dry-run: what the executor did and what the simulated world saw.
 #[derive(Clone, Debug, Serialize)]
@@ -49,8 +54,13 @@ pub struct DryRun {
     pub seed: u64,
     pub run: RunReport,
     pub world: SimReport,
+    /// The placements of `world` by station (the same figures a Monte Carlo gives per station).
+    pub stations: BTreeMap<String, StationStats>,
     /// The protocol did all it set out to: no failure stopped it or sent it into a `recover`
-    /// block, and every placement and pick was within tolerance.
+    /// block, every plate let go at a station seated in its nest and none was let go over no
+    /// nest or storage, every pick held and every part went into its right bin. Whether each
+    /// placement was also within the station's tolerance is reported beside it (and a seated
+    /// one outside it in `warnings`), not counted here.
     pub success: bool,
     /// What kept a run that finished from succeeding, each once (empty when it succeeded or
     /// when a failure stopped it: the failure is in `run.failure`).
@@ -58,12 +68,22 @@ pub struct DryRun {
     pub warnings: Vec<String>,
 }
 
-/// Why a run that finished did not succeed.
+/// Why a run that finished did not succeed. The placements' are their outcomes
+/// (`labflow_drivers::model::Seating`), each a failure of its own kind: a plate that did not seat
+/// in its nest is not where the next step expects it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Problem {
-    /// A plate was let go outside its station's tolerance.
-    PlacementOutOfTolerance,
+    /// A plate came to rest on its nest's chamfer, cocked: let go just beyond the capture.
+    PlacementPartial,
+    /// A plate was let go beside its nest, beyond the capture's lead-in.
+    PlacementMissed,
+    /// A plate was let go higher above its nest than the nest's walls stand: it fell onto them.
+    PlacementDroppedHigh,
+    /// A plate was driven into its nest: let go below its seat.
+    PlacementCrashed,
+    /// A plate was let go over no nest and no storage.
+    PlateLoose,
     /// A pick closed on nothing, or away from what it was sent for.
     PickMissed,
     /// A part went into another bin than its label's, or was dropped away from every bin.
@@ -75,7 +95,11 @@ pub enum Problem {
 impl Problem {
     pub fn describe(self) -> &'static str {
         match self {
-            Problem::PlacementOutOfTolerance => "placements out of tolerance",
+            Problem::PlacementPartial => "plates left cocked on their nest's chamfer",
+            Problem::PlacementMissed => "plates that missed their nest",
+            Problem::PlacementDroppedHigh => "plates let go too high above their nest",
+            Problem::PlacementCrashed => "plates driven into their nest",
+            Problem::PlateLoose => "plates let go over no nest or storage",
             Problem::PickMissed => "picks that missed",
             Problem::WrongBin => "parts in the wrong bin or dropped",
             Problem::Recovered => "failures that recover blocks handled",
@@ -83,7 +107,8 @@ impl Problem {
     }
 
     /// Whether the run's result is wrong, not only its path: a part put where it does not
-    /// belong. A handled failure is the protocol doing what it says; the command still exits 0.
+    /// belong, a plate that did not seat. A handled failure is the protocol doing what it says;
+    /// the command still exits 0.
     pub fn is_wrong_result(self) -> bool {
         !matches!(self, Problem::Recovered)
     }
@@ -100,8 +125,18 @@ impl DryRun {
 /// What kept a run from succeeding, in a fixed order.
 fn problems(run: &RunReport, world: &SimReport) -> Vec<Problem> {
     let mut out = Vec::new();
-    if world.placements.iter().any(|p| !p.within_tolerance) {
-        out.push(Problem::PlacementOutOfTolerance);
+    for (outcome, problem) in [
+        (Seating::Partial, Problem::PlacementPartial),
+        (Seating::Missed, Problem::PlacementMissed),
+        (Seating::DroppedHigh, Problem::PlacementDroppedHigh),
+        (Seating::Crashed, Problem::PlacementCrashed),
+    ] {
+        if world.placements.iter().any(|p| p.outcome == outcome) {
+            out.push(problem);
+        }
+    }
+    if !world.loose.is_empty() {
+        out.push(Problem::PlateLoose);
     }
     if world.picks.iter().any(|p| !p.held) {
         out.push(Problem::PickMissed);
@@ -136,6 +171,7 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
                 seed: options.sim.seed,
                 run,
                 world: SimReport::default(),
+                stations: BTreeMap::new(),
                 success: false,
                 problems: Vec::new(),
                 warnings: Vec::new(),
@@ -172,7 +208,14 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
     if sim.devices.refused() > 0 {
         warnings.push(format!("the limiter refused {} command(s)", sim.devices.refused()));
     }
-    DryRun { format: FORMAT, seed: options.sim.seed, run, world, success, problems, warnings }
+    let outside = world.placements.iter().filter(|p| p.outcome == Seating::Seated && !p.within_tolerance).count();
+    if outside > 0 {
+        warnings.push(format!(
+            "{outside} placement(s) seated in the nest but let go outside the station's tolerance: the nest forgave what the protocol asked for"
+        ));
+    }
+    let stations = per_station([&world]);
+    DryRun { format: FORMAT, seed: options.sim.seed, run, world, stations, success, problems, warnings }
 }
 
 /// The errors of the picks that held, named as the studies name them: per axis (the mean of
@@ -243,15 +286,25 @@ impl DryRun {
     }
 }
 
-/// Placement errors at one station over many runs.
+/// The placements at one station, over one run or many: how each came to rest, and their errors.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct StationStats {
     pub placements: usize,
+    /// By outcome (`Placement::outcome`): in the nest, cocked on its chamfer, beside it, let go
+    /// too high above it, driven into it.
+    pub seated: usize,
+    pub partial: usize,
+    pub missed: usize,
+    pub dropped_high: usize,
+    pub crashed: usize,
+    /// Within the station's tolerance (the precision asked for), whatever the outcome.
     pub within_tolerance: usize,
-    /// Success rate and its 95 % Wilson interval.
+    /// Success rate, the share `seated`, and its 95 % Wilson interval.
     pub rate: f64,
     pub interval: (f64, f64),
-    /// Position error, mm: mean, 95th percentile, largest.
+    /// The share within tolerance.
+    pub tolerance_rate: f64,
+    /// Position error (in the nest's plane), mm: mean, 95th percentile, largest.
     pub mean_mm: f64,
     pub p95_mm: f64,
     pub max_mm: f64,
@@ -265,15 +318,27 @@ pub struct MonteCarlo {
     /// [`MONTE_CARLO_FORMAT`].
     pub format: &'static str,
     pub runs: usize,
-    /// Runs that ended with every placement and pick good and no unhandled failure.
+    /// Runs that ended with every plate seated, every pick and part good and no unhandled
+    /// failure.
     pub successful_runs: usize,
     pub run_rate: f64,
     pub run_interval: (f64, f64),
-    /// Over all placements of all runs.
+    /// Over all placements at stations of all runs: how many, how many seated and how many
+    /// within tolerance.
     pub placements: usize,
+    pub seated: usize,
+    pub within_tolerance: usize,
+    /// The success rate of placements and its interval: the plates seated, of every plate let go
+    /// but those put into storage (the placements at stations and the `loose` plates, let go
+    /// over no nest at all, which are failed placements too).
     pub placement_rate: f64,
     pub placement_interval: (f64, f64),
+    /// The share of the same plates let go within their station's tolerance.
+    pub tolerance_rate: f64,
     pub stations: BTreeMap<String, StationStats>,
+    /// Plates let go into storage, and over no nest or storage, over all runs.
+    pub stored: usize,
+    pub loose: usize,
     /// Over all picks of all runs (repeated picks of one object within one run).
     pub picks: Option<PickStats>,
     /// Runs stopped by an unhandled failure, by failure kind.
@@ -286,6 +351,46 @@ pub struct MonteCarlo {
     pub duration_mean: f64,
     pub duration_min: f64,
     pub duration_max: f64,
+}
+
+/// The placements of these runs' worlds, by station.
+pub fn per_station<'a>(worlds: impl IntoIterator<Item = &'a SimReport>) -> BTreeMap<String, StationStats> {
+    let mut by_station: BTreeMap<String, Vec<&Placement>> = BTreeMap::new();
+    for world in worlds {
+        for p in &world.placements {
+            by_station.entry(p.station.clone()).or_default().push(p);
+        }
+    }
+    let mut stations = BTreeMap::new();
+    for (station, placements) in by_station {
+        let n = placements.len();
+        let count = |outcome: Seating| placements.iter().filter(|p| p.outcome == outcome).count();
+        let seated = count(Seating::Seated);
+        let within_tolerance = placements.iter().filter(|p| p.within_tolerance).count();
+        let mut mm: Vec<f64> = placements.iter().map(|p| p.position_error.get()).collect();
+        let mut deg: Vec<f64> = placements.iter().map(|p| p.angle_error.get()).collect();
+        mm.sort_by(f64::total_cmp);
+        deg.sort_by(f64::total_cmp);
+        let stats = StationStats {
+            placements: n,
+            seated,
+            partial: count(Seating::Partial),
+            missed: count(Seating::Missed),
+            dropped_high: count(Seating::DroppedHigh),
+            crashed: count(Seating::Crashed),
+            within_tolerance,
+            rate: seated as f64 / n.max(1) as f64,
+            interval: wilson(seated, n),
+            tolerance_rate: within_tolerance as f64 / n.max(1) as f64,
+            mean_mm: mean(&mm),
+            p95_mm: percentile(&mm, 0.95),
+            max_mm: mm.last().copied().unwrap_or(0.0),
+            mean_deg: mean(&deg),
+            p95_deg: percentile(&deg, 0.95),
+        };
+        stations.insert(station, stats);
+    }
+    stations
 }
 
 /// `runs` dry-runs with seeds `first_seed..first_seed + runs`, on `threads` threads.
@@ -324,13 +429,9 @@ pub fn monte_carlo(plan: &Plan, options: &DryRunOptions, runs: usize, threads: u
 pub fn summarize(results: &[DryRun]) -> MonteCarlo {
     let runs = results.len();
     let successful_runs = results.iter().filter(|r| r.success).count();
-    let mut per_station: BTreeMap<String, Vec<(f64, f64, bool)>> = BTreeMap::new();
     let mut failures: BTreeMap<String, usize> = BTreeMap::new();
     let mut recovered: BTreeMap<String, usize> = BTreeMap::new();
     for result in results {
-        for p in &result.world.placements {
-            per_station.entry(p.station.clone()).or_default().push((p.position_error.get(), p.angle_error.get(), p.within_tolerance));
-        }
         if let Some(f) = &result.run.failure {
             *failures.entry(f.failure.name().to_string()).or_default() += 1;
         }
@@ -347,32 +448,11 @@ pub fn summarize(results: &[DryRun]) -> MonteCarlo {
             }
         }
     }
-    let mut stations = BTreeMap::new();
-    let (mut all, mut all_ok) = (0usize, 0usize);
-    for (station, errors) in per_station {
-        let n = errors.len();
-        let ok = errors.iter().filter(|e| e.2).count();
-        all += n;
-        all_ok += ok;
-        let mut mm: Vec<f64> = errors.iter().map(|e| e.0).collect();
-        let mut deg: Vec<f64> = errors.iter().map(|e| e.1).collect();
-        mm.sort_by(f64::total_cmp);
-        deg.sort_by(f64::total_cmp);
-        stations.insert(
-            station,
-            StationStats {
-                placements: n,
-                within_tolerance: ok,
-                rate: ok as f64 / n.max(1) as f64,
-                interval: wilson(ok, n),
-                mean_mm: mean(&mm),
-                p95_mm: percentile(&mm, 0.95),
-                max_mm: mm.last().copied().unwrap_or(0.0),
-                mean_deg: mean(&deg),
-                p95_deg: percentile(&deg, 0.95),
-            },
-        );
-    }
+    let stations = per_station(results.iter().map(|r| &r.world));
+    let placements: usize = stations.values().map(|s| s.placements).sum();
+    let seated: usize = stations.values().map(|s| s.seated).sum();
+    let within_tolerance: usize = stations.values().map(|s| s.within_tolerance).sum();
+    let loose: usize = results.iter().map(|r| r.world.loose.len()).sum();
     let durations: Vec<f64> = results.iter().map(|r| r.run.duration).collect();
     MonteCarlo {
         format: MONTE_CARLO_FORMAT,
@@ -380,10 +460,15 @@ pub fn summarize(results: &[DryRun]) -> MonteCarlo {
         successful_runs,
         run_rate: successful_runs as f64 / runs.max(1) as f64,
         run_interval: wilson(successful_runs, runs),
-        placements: all,
-        placement_rate: all_ok as f64 / all.max(1) as f64,
-        placement_interval: wilson(all_ok, all),
+        placements,
+        seated,
+        within_tolerance,
+        placement_rate: seated as f64 / (placements + loose).max(1) as f64,
+        placement_interval: wilson(seated, placements + loose),
+        tolerance_rate: within_tolerance as f64 / (placements + loose).max(1) as f64,
         stations,
+        stored: results.iter().map(|r| r.world.stored.len()).sum(),
+        loose,
         picks: pick_stats(results.iter().flat_map(|r| r.world.picks.iter().map(move |p| (r.seed, p)))),
         failures,
         recovered,
