@@ -1,13 +1,15 @@
 //! The cell every part of labflow agrees on, with nothing that runs: the unit types every number
 //! that changes hands carries ([`units`]), the resolved cell ([`model`]), the one Euler convention
-//! and pose arithmetic ([`pose`]), the localization math ([`geometry`]) and an arm's limits
-//! ([`limits`]). The checker builds on this crate alone; the
-//! drivers, the simulator and the executor build on it too. No async, no threads, no clock, no I/O.
+//! and pose arithmetic ([`pose`]), the localization math ([`geometry`]), an arm's limits
+//! ([`limits`]) and the error model of the cell's digital twin ([`twin`]). The checker builds on
+//! this crate alone; the drivers, the simulator and the executor build on it too. No async, no
+//! threads, no clock, no I/O.
 
 pub mod geometry;
 pub mod limits;
 pub mod model;
 pub mod pose;
+pub mod twin;
 pub mod units;
 
 /// A pose: the tool flange (or any frame) in a parent frame, millimetres. This is the pose every

@@ -1,8 +1,11 @@
 //! How the simulated lab deviates from its drawing: noise models and injected faults.
 
+use crate::twin::ErrorModel;
 use serde::{Deserialize, Serialize};
 
-/// Noise and disturbance figures. The defaults are the ones the reference studies report.
+/// Noise and disturbance figures. The defaults of the cell's errors are the error model's
+/// (`labflow_cell::twin::ErrorModel::DEFAULT`, where each is documented), the figures the
+/// checker predicts placements with, so the simulator and the prediction cannot drift apart.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SimConfig {
     pub seed: u64,
@@ -22,8 +25,10 @@ pub struct SimConfig {
     /// Standard deviation of a touch contact, mm; `None` uses each probe's declared `noise` (the
     /// figure the checker's W0308 prediction uses too).
     pub touch_sigma_mm: Option<f64>,
-    /// Standard deviation of where an arm ends up, mm (repeatability).
-    pub arm_sigma_mm: f64,
+    /// Standard deviation of where an arm ends a move (and of where it reads a touch), mm, for
+    /// every arm; `None` uses each arm's declared repeatability, converted as ISO 9283 defines
+    /// it (`twin::sigma_from_repeatability`), or `twin::DEFAULT_ARM_SIGMA` for an arm without one.
+    pub arm_sigma_mm: Option<f64>,
     /// How far each arm's true mount is from its declared one: ±mm per axis (the cell's
     /// calibration). Two arms working together see the difference of theirs.
     pub mount_mm: f64,
@@ -50,19 +55,20 @@ pub struct SimConfig {
 
 impl Default for SimConfig {
     fn default() -> SimConfig {
+        let errors = ErrorModel::DEFAULT;
         SimConfig {
             seed: 1,
-            disturbance_mm: 10.0,
-            disturbance_deg: 5.0,
-            waypoint_mm: 50.0,
-            waypoint_deg: 2.0,
-            docking_mm: 10.0,
-            docking_deg: 0.5,
-            marker_mm: 4.0,
-            marker_deg: 1.0,
-            touch_sigma_mm: None,
-            arm_sigma_mm: 0.05,
-            mount_mm: 0.5,
+            disturbance_mm: errors.disturbance_mm,
+            disturbance_deg: errors.disturbance_deg,
+            waypoint_mm: errors.waypoint_mm,
+            waypoint_deg: errors.waypoint_deg,
+            docking_mm: errors.docking_mm,
+            docking_deg: errors.docking_deg,
+            marker_mm: errors.marker_mm,
+            marker_deg: errors.marker_deg,
+            touch_sigma_mm: errors.touch_sigma_mm,
+            arm_sigma_mm: errors.arm_sigma_mm,
+            mount_mm: errors.mount_mm,
             qr_pixel_sigma: 0.5,
             scanner_sigma_mm: 1.8,
             scanner_outliers: 0.05,
@@ -83,19 +89,20 @@ impl SimConfig {
     /// protocol or the lab is wrong (or a device cannot do what it was asked: a marker out of the
     /// camera's view, a probe that meets nothing).
     pub fn exact(seed: u64) -> SimConfig {
+        let errors = ErrorModel::EXACT;
         SimConfig {
             seed,
-            disturbance_mm: 0.0,
-            disturbance_deg: 0.0,
-            waypoint_mm: 0.0,
-            waypoint_deg: 0.0,
-            docking_mm: 0.0,
-            docking_deg: 0.0,
-            marker_mm: 0.0,
-            marker_deg: 0.0,
-            touch_sigma_mm: Some(0.0),
-            arm_sigma_mm: 0.0,
-            mount_mm: 0.0,
+            disturbance_mm: errors.disturbance_mm,
+            disturbance_deg: errors.disturbance_deg,
+            waypoint_mm: errors.waypoint_mm,
+            waypoint_deg: errors.waypoint_deg,
+            docking_mm: errors.docking_mm,
+            docking_deg: errors.docking_deg,
+            marker_mm: errors.marker_mm,
+            marker_deg: errors.marker_deg,
+            touch_sigma_mm: errors.touch_sigma_mm,
+            arm_sigma_mm: errors.arm_sigma_mm,
+            mount_mm: errors.mount_mm,
             qr_pixel_sigma: 0.0,
             scanner_sigma_mm: 0.0,
             scanner_outliers: 0.0,
@@ -103,6 +110,24 @@ impl SimConfig {
             qr_unknown: 0.0,
             faults: Vec::new(),
             ..SimConfig::default()
+        }
+    }
+
+    /// The cell's errors this simulation draws from, as the error model the checker predicts
+    /// with.
+    pub fn errors(&self) -> ErrorModel {
+        ErrorModel {
+            disturbance_mm: self.disturbance_mm,
+            disturbance_deg: self.disturbance_deg,
+            waypoint_mm: self.waypoint_mm,
+            waypoint_deg: self.waypoint_deg,
+            docking_mm: self.docking_mm,
+            docking_deg: self.docking_deg,
+            marker_mm: self.marker_mm,
+            marker_deg: self.marker_deg,
+            touch_sigma_mm: self.touch_sigma_mm,
+            arm_sigma_mm: self.arm_sigma_mm,
+            mount_mm: self.mount_mm,
         }
     }
 }

@@ -88,7 +88,7 @@ impl Arm for SimArm {
                 }
                 return Err(DriverError::GraspLost);
             }
-            let sigma = world.config.arm_sigma_mm;
+            let sigma = world.arm_sigma(&self.name);
             let noise = world.normal_vector(sigma);
             let Some(state) = world.arms.get_mut(&self.name) else { return Err(disconnected(&self.name)) };
             let seconds = move_seconds(&state.pose, target, speed);
@@ -288,9 +288,6 @@ fn grasp(world: &mut World, arm: &str) -> Result<(), DriverError> {
 
 // --- touch probe --------------------------------------------------------------------------------
 
-/// How far beyond its touch points an instrument's faces extend, mm, for the simulated probe.
-const FACE_MARGIN: f64 = 25.0;
-
 pub struct SimProbe {
     pub arm: String,
     pub tip_radius: Millimetres,
@@ -325,27 +322,8 @@ impl TouchProbe for SimProbe {
                 if (world_from_marker.translation.vector - start_w.coords).norm() > 400.0 {
                     continue;
                 }
-                let normals = layout.nominal_normals();
-                // The instrument is a body, not three endless planes: a contact counts only on it,
-                // within its touch points' extent and a margin.
-                let all: Vec<Point3<f64>> = layout.faces().iter().flatten().copied().collect();
-                let lo = all.iter().fold(Vector3::repeat(f64::INFINITY), |m, p| m.inf(&p.coords)) - Vector3::repeat(FACE_MARGIN);
-                let hi = all.iter().fold(Vector3::repeat(f64::NEG_INFINITY), |m, p| m.sup(&p.coords)) + Vector3::repeat(FACE_MARGIN);
-                let marker_from_world = world_from_marker.inverse();
-                for (face, points) in layout.faces().iter().enumerate() {
-                    let Some(on_face) = points.first() else { continue };
-                    let n = world_from_marker.rotation * normals[face].into_inner();
-                    let p0 = world_from_marker * on_face;
-                    let approach = dir_w.dot(&n);
-                    if approach > -1e-6 {
-                        continue;
-                    }
-                    // The tip centre stops one radius before the face.
-                    let s = ((p0 - start_w).dot(&n) + self.tip_radius.get()) / approach;
-                    let contact = start_w + dir_w * s;
-                    let on_body = (marker_from_world * (contact - n * self.tip_radius.get())).coords;
-                    let within = (0..3).all(|k| on_body[k] >= lo[k] && on_body[k] <= hi[k]);
-                    if s >= 0.0 && s <= travel.get() && within && best.as_ref().is_none_or(|b| s < b.0) {
+                if let Some((s, contact)) = layout.contact(&world_from_marker, &start_w, &dir_w, travel.get(), self.tip_radius.get()) {
+                    if best.as_ref().is_none_or(|b| s < b.0) {
                         best = Some((s, contact));
                     }
                 }
@@ -354,7 +332,10 @@ impl TouchProbe for SimProbe {
             let (result, seconds, tip) = match best {
                 Some((s, contact)) if !world.fault(FaultKind::NoContact) => {
                     let sigma = world.config.touch_sigma_mm.unwrap_or(self.noise.get());
-                    let noisy = contact + world.normal_vector(sigma);
+                    // The contact is read from the arm's pose where the probe stopped, and where
+                    // the arm truly is differs from that by its repeatability.
+                    let arm_sigma = world.arm_sigma(&self.arm);
+                    let noisy = contact + world.normal_vector(sigma) + world.normal_vector(arm_sigma);
                     (Ok(base.inverse() * noisy), Millimetres::new(s) / speed + Seconds::new(1.0), base.inverse() * contact)
                 }
                 _ => (

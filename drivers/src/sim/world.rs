@@ -7,11 +7,11 @@ use crate::geometry::touch::TouchLayout;
 use crate::model::{Frame, Lab, Station};
 use crate::pose::rotation_from_rpy;
 use crate::traits::Intent;
+use crate::twin;
 use crate::units::{Degrees, Millimetres};
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -155,21 +155,19 @@ impl World {
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         let mut disturbance = HashMap::new();
         for station in &lab.stations {
-            let pose = planar(&mut rng, config.disturbance_mm, config.disturbance_deg);
+            let pose = twin::planar(&mut rng, config.disturbance_mm, config.disturbance_deg);
             disturbance.insert(station.name.clone(), pose);
         }
         let mut landmarks = HashMap::new();
         for set in &lab.markers {
             for (id, _) in &set.markers {
-                let offset = planar(&mut rng, config.landmark_mm, 0.0);
+                let offset = twin::planar(&mut rng, config.landmark_mm, 0.0);
                 landmarks.insert((set.name.clone(), *id), offset);
             }
         }
         let mut mounts = HashMap::new();
         for arm in &lab.arms {
-            let h = config.mount_mm;
-            let mut u = |h: f64| if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
-            mounts.insert(arm.name.clone(), Isometry3::translation(u(h), u(h), u(h)));
+            mounts.insert(arm.name.clone(), twin::mount_error(&mut rng, config.mount_mm));
         }
         let mut arms = HashMap::new();
         for arm in &lab.arms {
@@ -231,17 +229,11 @@ impl World {
     }
 
     pub fn uniform(&mut self, half_width: f64) -> f64 {
-        if half_width <= 0.0 {
-            return 0.0;
-        }
-        self.rng.random_range(-half_width..=half_width)
+        twin::uniform(&mut self.rng, half_width)
     }
 
     pub fn normal(&mut self, sigma: f64) -> f64 {
-        match Normal::new(0.0, sigma) {
-            Ok(n) if sigma > 0.0 => n.sample(&mut self.rng),
-            _ => 0.0,
-        }
+        twin::normal(&mut self.rng, sigma)
     }
 
     pub fn chance(&mut self, p: f64) -> bool {
@@ -249,28 +241,34 @@ impl World {
     }
 
     pub fn normal_vector(&mut self, sigma: f64) -> Vector3<f64> {
-        Vector3::new(self.normal(sigma), self.normal(sigma), self.normal(sigma))
+        twin::normal_vector(&mut self.rng, sigma)
     }
 
     /// A small random rigid motion: ±mm per axis, ±deg about each axis.
     pub fn jitter(&mut self, mm: f64, deg: f64) -> Isometry3<f64> {
-        let t = Vector3::new(self.uniform(mm), self.uniform(mm), self.uniform(mm));
-        // Roll, pitch and yaw are drawn in that order (arguments are evaluated left to right).
-        let r = rotation_from_rpy(Degrees::new(self.uniform(deg)), Degrees::new(self.uniform(deg)), Degrees::new(self.uniform(deg)));
-        Isometry3::from_parts(Translation3::from(t), r)
+        twin::jitter(&mut self.rng, mm, deg)
+    }
+
+    /// σ per axis of where an arm ends a move, mm: the configured figure for every arm, else the
+    /// arm's declared repeatability (`twin::ErrorModel::arm_sigma`).
+    pub fn arm_sigma(&self, arm: &str) -> f64 {
+        match self.lab.arm(arm) {
+            Some(model) => self.config.errors().arm_sigma(model),
+            None => self.config.arm_sigma_mm.unwrap_or(twin::DEFAULT_ARM_SIGMA.get()),
+        }
     }
 
     /// The base arrives at a station's dock by navigation.
     pub fn arrive(&mut self, station: Option<String>) {
         self.base_at = station;
         let (mm, deg) = (self.config.waypoint_mm, self.config.waypoint_deg);
-        self.base_error = planar(&mut self.rng, mm, deg);
+        self.base_error = twin::planar(&mut self.rng, mm, deg);
     }
 
     /// The base docks on its station's VL marker.
     pub fn dock(&mut self) {
         let (mm, deg) = (self.config.docking_mm, self.config.docking_deg);
-        self.base_error = planar(&mut self.rng, mm, deg);
+        self.base_error = twin::planar(&mut self.rng, mm, deg);
     }
 
     /// Where a camera truly is in the world now (its optical frame: z forward).
@@ -448,7 +446,8 @@ impl World {
                 continue;
             };
             let truth = world_from_inst * handover.isometry();
-            let position = (truth.translation.vector - world_from_tool.translation.vector).norm();
+            // In the handover frame's x–y plane, height excluded.
+            let position = (truth.rotation.inverse() * (world_from_tool.translation.vector - truth.translation.vector)).xy().norm();
             let angle = truth.rotation.angle_to(&world_from_tool.rotation).to_degrees();
             if position > 200.0 && waiting.is_none() {
                 continue;
@@ -547,13 +546,6 @@ impl World {
             .collect();
         self.report.clone()
     }
-}
-
-/// A random planar displacement: ±mm in x and y, ±deg about z.
-fn planar(rng: &mut ChaCha8Rng, mm: f64, deg: f64) -> Isometry3<f64> {
-    let mut u = |h: f64| if h > 0.0 { rng.random_range(-h..=h) } else { 0.0 };
-    let (x, y, yaw) = (u(mm), u(mm), u(deg));
-    Isometry3::from_parts(Translation3::new(x, y, 0.0), rotation_from_rpy(ZERO, ZERO, Degrees::new(yaw)))
 }
 
 pub fn inst_from_marker(station: &Station) -> Isometry3<f64> {

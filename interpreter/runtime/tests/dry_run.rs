@@ -131,9 +131,10 @@ fn the_qr_protocol_sorts_every_part_into_its_bin() {
 
 #[test]
 fn a_plate_let_go_away_from_the_instrument_that_waits_for_it_is_a_failed_placement() {
-    // 250 mm above the handover: the plate is dropped, not placed; the run cannot succeed.
+    // 250 mm beside the handover, in the nest's plane (where a placement is judged): the plate is
+    // let go, not placed; the run cannot succeed.
     let source = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab")).expect("readable");
-    let dropped = source.replacen("place plate at s.handover with r2", "place plate at s.handover + offset(z: 250 mm) with r2", 1);
+    let dropped = source.replacen("place plate at s.handover with r2", "place plate at s.handover + offset(x: 250 mm) with r2", 1);
     assert_ne!(dropped, source);
     let result = run(&plan_source(&dropped), SimConfig::default());
     assert_eq!(result.world.placements.len(), 15, "every release at a waiting instrument is judged");

@@ -36,6 +36,10 @@ const MAX_ITERATIONS: usize = 100;
 /// instead of looping on a matrix they cannot converge on.
 const DECOMPOSITION_ITERATIONS: usize = 1000;
 
+/// How far beyond its touch points an instrument's faces extend, mm: the body a probe can touch
+/// ([`TouchLayout::contact`]).
+pub const FACE_MARGIN: f64 = 25.0;
+
 /// Nominal touch points of an instrument, in the marker frame, grouped by face.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TouchLayout {
@@ -138,6 +142,48 @@ impl TouchLayout {
             }
         }
         targets
+    }
+
+    /// Where a probe whose tip centre moves from `start` along the unit `direction` (world) first
+    /// touches the instrument whose marker truly is at `world_from_marker`: the distance it
+    /// travelled and its tip centre there, or `None` when it meets no face within `travel`.
+    ///
+    /// The instrument is a body, not three endless planes: each face is the plane through its
+    /// first nominal point with its nominal normal, a contact counts only on the side a face
+    /// faces (moving into it), and only within the box of the touch points' extent widened by
+    /// [`FACE_MARGIN`] on every side. The tip centre stops one tip radius before the face. The
+    /// simulated probe touches instruments with this, and the prediction of a placement
+    /// replays its touches with it.
+    pub fn contact(
+        &self,
+        world_from_marker: &Isometry3<f64>,
+        start: &Point3<f64>,
+        direction: &Vector3<f64>,
+        travel: f64,
+        tip_radius: f64,
+    ) -> Option<(f64, Point3<f64>)> {
+        let all = self.faces.iter().flatten();
+        let lo = all.clone().fold(Vector3::repeat(f64::INFINITY), |m, p| m.inf(&p.coords)) - Vector3::repeat(FACE_MARGIN);
+        let hi = all.fold(Vector3::repeat(f64::NEG_INFINITY), |m, p| m.sup(&p.coords)) + Vector3::repeat(FACE_MARGIN);
+        let marker_from_world = world_from_marker.inverse();
+        let mut best: Option<(f64, Point3<f64>)> = None;
+        for (face, points) in self.faces.iter().enumerate() {
+            let Some(on_face) = points.first() else { continue };
+            let n = world_from_marker.rotation * self.normals[face].into_inner();
+            let p0 = world_from_marker * on_face;
+            let approach = direction.dot(&n);
+            if approach > -1e-6 {
+                continue;
+            }
+            let s = ((p0 - start).dot(&n) + tip_radius) / approach;
+            let contact = start + direction * s;
+            let on_body = (marker_from_world * (contact - n * tip_radius)).coords;
+            let within = (0..3).all(|k| on_body[k] >= lo[k] && on_body[k] <= hi[k]);
+            if s >= 0.0 && s <= travel && within && best.as_ref().is_none_or(|b| s < b.0) {
+                best = Some((s, contact));
+            }
+        }
+        best
     }
 
     /// The nominal point moved along its face's normal onto the nominal plane. The probe travels
