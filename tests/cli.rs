@@ -174,16 +174,17 @@ fn closed_pipe() -> std::process::Stdio {
 fn output_to_a_closed_pipe_ends_quietly() {
     // Each command writes to a reader that has gone: nothing on standard error (no panic, no
     // "Broken pipe"), and the exit code the command decided (the E0101 fixture has an error, the
-    // unformatted file is not formatted).
+    // unformatted file is not formatted). `plan` and `dry-run` print the checker's warnings on
+    // standard error, so they run an example without any (`cmc.lab` has the reader's W0308).
     let unformatted = temp_file("unformatted.lab", "lab   cell {}\n");
     let unformatted = unformatted.to_str().expect("a UTF-8 path");
     let cases: [(&[&str], i32); 8] = [
-        (&["plan", "protocols/cmc.lab", "--json"], 0),
-        (&["plan", "protocols/cmc.lab"], 0),
+        (&["plan", "protocols/qr_sort.lab", "--json"], 0),
+        (&["plan", "protocols/qr_sort.lab"], 0),
         (&["check", "--format", "json", "tests/fixtures/E0101.lab"], 1),
         (&["check", "--format", "json", "protocols/cmc.lab", "protocols/qr_sort.lab"], 0),
-        (&["dry-run", "protocols/cmc.lab"], 0),
-        (&["dry-run", "protocols/cmc.lab", "--format", "json"], 0),
+        (&["dry-run", "protocols/qr_sort.lab"], 0),
+        (&["dry-run", "protocols/qr_sort.lab", "--format", "json"], 0),
         (&["explain", "E0301"], 0),
         (&["fmt", "--check", unformatted], 1),
     ];

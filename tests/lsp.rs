@@ -136,7 +136,11 @@ fn diagnostics_arrive_on_open_and_on_change() {
     let text = std::fs::read_to_string("protocols/cmc.lab").expect("readable");
     let uri = uri_of("protocols/cmc.lab");
     client.notify("textDocument/didOpen", json!({ "textDocument": { "uri": uri, "languageId": "lab", "version": 1, "text": text } }));
-    assert!(client.diagnostics(&uri).is_empty(), "the example is clean");
+    // The example's one diagnostic: the reader's placement is predicted to miss its 1 mm (W0308).
+    let codes = |diagnostics: &[Value]| diagnostics.iter().map(|d| d["code"].as_str().unwrap_or_default().to_string()).collect::<Vec<_>>();
+    let clean = client.diagnostics(&uri);
+    assert_eq!(codes(&clean), ["W0308"], "{clean:?}");
+    assert_eq!(clean[0]["severity"], 2);
     // Break it: a place before anything was picked.
     let broken = text.replacen("pick plate: microplate_96 from rack with r2 on failure retry 1", "place plate at rack with r2", 1);
     client
@@ -151,7 +155,7 @@ fn diagnostics_arrive_on_open_and_on_change() {
     let range =
         json!({ "start": { "line": line, "character": 4 }, "end": { "line": line, "character": 4 + "place plate at rack with r2".len() } });
     client.notify("textDocument/didChange", json!({ "textDocument": { "uri": uri, "version": 3 }, "contentChanges": [{ "range": range, "text": "pick plate: microplate_96 from rack with r2" }] }));
-    assert!(client.diagnostics(&uri).is_empty());
+    assert_eq!(codes(&client.diagnostics(&uri)), ["W0308"]);
     client.stop();
 }
 

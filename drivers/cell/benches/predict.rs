@@ -1,9 +1,11 @@
-//! The checker's prediction of a touch layout's handover error (W0308): 200 Monte Carlo samples,
-//! each a least-squares fit of six noisy touches, as `labflow check` runs it for every station.
+//! The checker's prediction of a placement's error (W0308): `SAMPLES` Monte Carlo draws of every
+//! error the simulator models, each a least-squares fit of six noisy touches, as `labflow check`
+//! runs it once for every station, strategy and pair of arms.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use labflow_cell::geometry::{predict_handover_error, TouchLayout};
-use nalgebra::{Isometry3, Point3};
+use labflow_cell::geometry::{predict_placement, ArmErrors, Placing, Probing, Rough, TouchLayout, SAMPLES};
+use labflow_cell::twin::ErrorModel;
+use nalgebra::{Isometry3, Point3, UnitQuaternion};
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
@@ -15,8 +17,20 @@ fn bench(c: &mut Criterion) {
     ])
     .expect("a valid layout");
     let handover = Isometry3::translation(-60.0, 80.0, 0.0);
-    c.bench_function("predict handover error (200 samples, 6 touches)", |b| {
-        b.iter(|| predict_handover_error(black_box(&layout), 5.0, &handover, 0.1, 200, 5).map(|p| p.position_95))
+    let arm = ArmErrors { world_from_base: UnitQuaternion::identity(), sigma: 0.0138, level_tool: false };
+    let placing = Placing {
+        rough: Rough::Cv,
+        inst_from_marker: layout.marker_from_inst().inverse(),
+        touch: Some(Probing { layout, tip_radius: 5.0, contact_sigma: 0.1, approach: 10.0 }),
+        localizer: Some(arm.clone()),
+        placer: arm,
+        same_arm: false,
+        world_from_inst: Isometry3::translation(500.0, 0.0, 0.0),
+        inst_from_handover: handover,
+        inst_from_target: handover,
+    };
+    c.bench_function("predict a cv + touch placement (SAMPLES draws, 6 touches, two arms)", |b| {
+        b.iter(|| predict_placement(black_box(&placing), &ErrorModel::DEFAULT, None, SAMPLES, 5).map(|p| p.position_95))
     });
 }
 

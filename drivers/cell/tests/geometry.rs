@@ -3,10 +3,14 @@
 
 use labflow_cell::geometry::{
     average_poses, filtered_mean, fine_pose_least_squares, fine_pose_six_point, handover_in_world, ideal_touches, iqr_inliers, pose_error,
-    predict_handover_error, quartiles, FinePose, GeometryError, TouchLayout, Touches,
+    predict_placement, quartiles, ArmErrors, FinePose, GeometryError, Placing, Prediction, Probing, Rough, Source, TouchLayout, Touches,
+    SAMPLES,
 };
+use labflow_cell::model::Tolerance;
 use labflow_cell::pose::{rotation_from_rpy, rpy_of};
+use labflow_cell::twin::ErrorModel;
 use labflow_cell::units::Degrees;
+use labflow_cell::units::Millimetres;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -312,9 +316,34 @@ fn degenerate_layouts_are_typed_errors() {
     );
 }
 
+/// An arm that neither turns nor scatters.
+fn still_arm() -> ArmErrors {
+    ArmErrors { world_from_base: UnitQuaternion::identity(), sigma: 0.0, level_tool: false }
+}
+
+/// `cv + touch` by the arm that places, at the handover, with the contact noise the only error:
+/// what the fit alone does.
+fn touching(layout: &TouchLayout, sigma: f64) -> Placing {
+    Placing {
+        rough: Rough::Cv,
+        inst_from_marker: layout.marker_from_inst().inverse(),
+        touch: Some(Probing { layout: layout.clone(), tip_radius: TIP_RADIUS, contact_sigma: sigma, approach: 10.0 }),
+        localizer: Some(still_arm()),
+        placer: still_arm(),
+        same_arm: true,
+        world_from_inst: Isometry3::translation(600.0, 100.0, 80.0),
+        inst_from_handover: handover(),
+        inst_from_target: handover(),
+    }
+}
+
+fn contact_only(layout: &TouchLayout, sigma: f64, samples: usize, seed: u64) -> Prediction {
+    predict_placement(&touching(layout, sigma), &ErrorModel::EXACT, None, samples, seed).expect("a valid placement")
+}
+
 #[test]
 fn predicted_error_is_small_for_the_example_and_large_for_a_cramped_layout() {
-    let example = predict_handover_error(&example_layout(), TIP_RADIUS, &handover(), 0.1, 2000, 11).unwrap();
+    let example = contact_only(&example_layout(), 0.1, 2000, 11);
     // Every point within 5 mm of its neighbours. The face normals are then measured over a 5 mm
     // baseline instead of 40 mm: a 0.1 mm error across 5 mm tilts a normal by about 0.02 rad
     // (1.1°), and a 100 mm lever arm turns that into about 2 mm at the handover, per axis, before
@@ -326,7 +355,7 @@ fn predicted_error_is_small_for_the_example_and_large_for_a_cramped_layout() {
     ])
     .unwrap();
     assert!((cramped_layout.marker_from_inst().translation.vector - Vector3::new(6.0, -1.0, 0.0)).norm() < 1e-12);
-    let cramped = predict_handover_error(&cramped_layout, TIP_RADIUS, &handover(), 0.1, 2000, 11).unwrap();
+    let cramped = contact_only(&cramped_layout, 0.1, 2000, 11);
     eprintln!(
         "predicted 95% handover error, sigma 0.1 mm, handover 100 mm from the corner: example layout {:.3} mm / {:.3}°, 5 mm layout {:.3} mm / {:.3}°",
         example.position_95, example.angle_95, cramped.position_95, cramped.angle_95
@@ -342,15 +371,15 @@ fn prediction_is_zero_without_noise_and_scales_with_it() {
     let layout = example_layout();
     // Without contact noise every sample fits the ideal touches, which give the true pose: the
     // predicted error is zero but for rounding.
-    let exact = predict_handover_error(&layout, TIP_RADIUS, &handover(), 0.0, 200, 5).unwrap();
+    let exact = contact_only(&layout, 0.0, 200, 5);
     assert!(exact.position_95 < 1e-9 && exact.angle_95 < 1e-9, "{exact:?}");
     // The same seed draws the same standard normal deviates, and N(0, σ²) scales them by σ: at
     // 2σ every touch moves exactly twice as far. The least-squares fit is linear in the touches
     // to first order, so every sample's error, and the 95th percentile of them, doubles; the
     // second-order terms are of relative size σ over the layout's 40 mm baseline (0.5 % at
     // 0.2 mm), well inside the 3 % allowed here.
-    let one = predict_handover_error(&layout, TIP_RADIUS, &handover(), 0.1, 200, 5).unwrap();
-    let two = predict_handover_error(&layout, TIP_RADIUS, &handover(), 0.2, 200, 5).unwrap();
+    let one = contact_only(&layout, 0.1, 200, 5);
+    let two = contact_only(&layout, 0.2, 200, 5);
     assert!(one.position_95 > 0.0 && one.angle_95 > 0.0, "{one:?}");
     let position = two.position_95 / one.position_95;
     let angle = two.angle_95 / one.angle_95;
@@ -359,9 +388,135 @@ fn prediction_is_zero_without_noise_and_scales_with_it() {
     // Twice as many samples do not change what is predicted beyond sampling error (the seeded
     // figures differ, but the 95th percentile of 400 and of 200 draws of one distribution stay
     // within a fifth of each other).
-    let more = predict_handover_error(&layout, TIP_RADIUS, &handover(), 0.1, 400, 6).unwrap();
+    let more = contact_only(&layout, 0.1, 400, 6);
     assert_eq!(more.samples, 400);
     assert!((more.position_95 / one.position_95 - 1.0).abs() < 0.2, "{one:?} vs {more:?}");
+}
+
+/// The radius within which 95 % of points (x, y) fall when x and y are independent and each the
+/// difference of two uniform draws in ±h, i.e. triangular on [−2h, 2h] with density
+/// (2h − |t|) / (4h²): the probability inside radius r integrated on a grid (midpoint rule,
+/// 800 × 800 cells over the quarter square, by symmetry), then r found by bisection.
+fn triangular_radius_95(h: f64) -> f64 {
+    let w = 2.0 * h;
+    let n = 800;
+    let cell = w / n as f64;
+    let density = |t: f64| (w - t.abs()) / (w * w);
+    let inside = |r: f64| {
+        let mut total = 0.0;
+        for i in 0..n {
+            let x = (i as f64 + 0.5) * cell;
+            for j in 0..n {
+                let y = (j as f64 + 0.5) * cell;
+                if x * x + y * y <= r * r {
+                    total += density(x) * density(y) * cell * cell;
+                }
+            }
+        }
+        4.0 * total
+    };
+    let (mut lo, mut hi) = (0.0, w * std::f64::consts::SQRT_2);
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if inside(mid) < 0.95 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+#[test]
+fn two_arms_see_the_difference_of_their_mounts_and_one_arm_none() {
+    // Only the mounts are off (±0.5 mm per axis), the touches exact. The arm that touches reads
+    // the instrument shifted by its own mount error, and the arm that places puts the plate off
+    // by its own: the placement is off by the difference of two uniform draws per axis, and the
+    // 95th percentile of its x–y length is that of two triangular components on ±1 mm.
+    let errors = ErrorModel { mount_mm: 0.5, ..ErrorModel::EXACT };
+    let mut two = touching(&example_layout(), 0.0);
+    two.same_arm = false;
+    let expected = triangular_radius_95(0.5);
+    let predicted = predict_placement(&two, &errors, None, SAMPLES, 3).unwrap();
+    assert!((predicted.position_95 / expected - 1.0).abs() < 0.03, "{} against {expected}", predicted.position_95);
+    assert!(predicted.angle_95 < 1e-9, "a mount error is a shift: {predicted:?}");
+    assert_eq!(predicted.position_sources.first().map(|s| s.0), Some(Source::Mounts));
+    // One arm touches and places: its mount error shifts the instrument it finds and the plate it
+    // puts down alike.
+    let one = predict_placement(&touching(&example_layout(), 0.0), &errors, None, 200, 3).unwrap();
+    assert!(one.position_95 < 1e-9, "{one:?}");
+}
+
+#[test]
+fn the_placing_arms_scatter_alone_is_rayleigh_and_shares_add_as_variances() {
+    // Normal scatter of σ per axis along a turned base, seen in a handover frame turned upside
+    // down: the x–y error is still two independent N(0, σ²) components, whose length has the
+    // Rayleigh 95th percentile σ·√(−2 ln 0.05) = 2.4477σ.
+    let sigma = 0.2;
+    let mut placing = touching(&example_layout(), 0.0);
+    placing.placer = ArmErrors {
+        world_from_base: rotation_from_rpy(Degrees::new(0.0), Degrees::new(0.0), Degrees::new(90.0)),
+        sigma,
+        level_tool: false,
+    };
+    placing.same_arm = false;
+    placing.inst_from_handover = handover() * Isometry3::rotation(Vector3::x() * std::f64::consts::PI);
+    placing.inst_from_target = placing.inst_from_handover;
+    let rayleigh = sigma * (-2.0 * 0.05f64.ln()).sqrt();
+    let alone = predict_placement(&placing, &ErrorModel::EXACT, None, SAMPLES, 4).unwrap();
+    assert!((alone.position_95 / rayleigh - 1.0).abs() < 0.03, "{} against {rayleigh}", alone.position_95);
+    // With the mounts too: per axis the mounts' difference has variance 2 × 0.5²/3 = 1/6 mm², the
+    // arm's σ² = 0.04 mm², so the mounts hold (1/6) / (1/6 + 0.04) = 80.6 % of the spread.
+    let errors = ErrorModel { mount_mm: 0.5, ..ErrorModel::EXACT };
+    let both = predict_placement(&placing, &errors, None, SAMPLES, 4).unwrap();
+    let mounts = both.position_sources.iter().find(|s| s.0 == Source::Mounts).map(|s| s.1).unwrap_or(0.0);
+    let arm = both.position_sources.iter().find(|s| s.0 == Source::PlacingArm).map(|s| s.1).unwrap_or(0.0);
+    assert!((mounts - 0.806).abs() < 0.02 && (arm - 0.194).abs() < 0.02, "{:?}", both.position_sources);
+    // The share outside a tolerance: a 0.1 mm circle holds 1 − e^(−0.1²/(2·0.2²)) = 11.75 % of the
+    // arm's scatter alone.
+    let tolerance = Tolerance { position: Millimetres::new(0.1), angle: None };
+    let outside = predict_placement(&placing, &ErrorModel::EXACT, Some(&tolerance), SAMPLES, 4).unwrap().outside.unwrap();
+    assert!((outside - 0.8825).abs() < 0.02, "{outside}");
+}
+
+#[test]
+fn the_checkers_sample_count_keeps_the_95th_percentile_stable_over_seeds() {
+    // The CMC reader's layout with every default error: the figure the checker warns with must
+    // not move by more than a few percent with the seed. The 95th percentile of 4,000 draws has a
+    // relative standard error of about 1.2 % for an error whose length is Rayleigh-like (√(0.95 ×
+    // 0.05 / 4000) over the density at the 95th percentile, 0.122/σ, over 2.45σ); eight seeds stay
+    // within ±4 % of their mean.
+    let layout = TouchLayout::new([
+        vec![p(10.0, 10.0, 0.0), p(95.0, 10.0, 0.0), p(50.0, 90.0, 0.0)],
+        vec![p(10.0, -5.0, -20.0), p(95.0, -5.0, -20.0)],
+        vec![p(110.0, 45.0, -20.0)],
+    ])
+    .unwrap();
+    let arm = |sigma| ArmErrors { world_from_base: UnitQuaternion::identity(), sigma, level_tool: false };
+    let handover = Isometry3::from_parts(
+        Translation3::new(-105.0, -150.0, 15.0),
+        rotation_from_rpy(Degrees::new(180.0), Degrees::new(0.0), Degrees::new(0.0)),
+    );
+    let placing = Placing {
+        rough: Rough::Cv,
+        inst_from_marker: layout.marker_from_inst().inverse(),
+        touch: Some(Probing { layout, tip_radius: TIP_RADIUS, contact_sigma: 0.1, approach: 10.0 }),
+        localizer: Some(arm(0.0138)),
+        placer: arm(0.0138),
+        same_arm: false,
+        world_from_inst: Isometry3::translation(580.0, 120.0, 90.0),
+        inst_from_handover: handover,
+        inst_from_target: handover,
+    };
+    let runs: Vec<Prediction> =
+        (0..8).map(|seed| predict_placement(&placing, &ErrorModel::DEFAULT, None, SAMPLES, seed).unwrap()).collect();
+    for figure in [|p: &Prediction| p.position_95, |p: &Prediction| p.angle_95] {
+        let values: Vec<f64> = runs.iter().map(figure).collect();
+        let mean = values.iter().sum::<f64>() / values.len() as f64;
+        let spread = values.iter().map(|v| (v / mean - 1.0).abs()).fold(0.0, f64::max);
+        eprintln!("95th percentiles over seeds: {values:.4?}, at most {:.1} % from their mean", spread * 100.0);
+        assert!(spread < 0.04, "{values:?}");
+    }
 }
 
 // 5. Rotation-aware averaging.

@@ -236,10 +236,10 @@ pub const CODES: &[CodeDoc] = &[
     ),
     doc(
         "W0308",
-        "touch layout cannot meet the tolerance",
-        "The station's touch points, with the probe's contact noise (σ 0.1 mm unless the probe gives `noise:`), are predicted to place the plate outside the station's tolerance 5 % of the time or more. The prediction propagates the noise through the least-squares fit by a seeded Monte Carlo of 200 samples; points close together, nearly collinear, or a handover far from the touched corner make it worse.",
-        "touch in marker { top: (0, 0, 0) mm, (5, 0, 0) mm, (2, 4, 0) mm ... }",
-        "Spread the points over the faces, bring the handover closer to the corner, or use a more precise probe.",
+        "placement predicted to miss the tolerance",
+        "A `place` at a station after a localization is predicted to put the plate outside the station's tolerance: its 95th-percentile error (position in the handover's x-y plane, and angle) exceeds the tolerance. The prediction is a seeded Monte Carlo of 4,000 draws of every error the simulator models (`labflow_cell::twin`): the instrument's offset from its drawing, the base's docking for `vl`, the marker pose for `cv`, each touch's contact noise (σ 0.1 mm unless the probe gives `noise:`) and the probing arm's repeatability through the least-squares fit, the difference of the localizing and the placing arms' mount errors, and the placing arm's repeatability. It is made for every way the station may have been localized and every station a loop places at; the label names the sources that dominate.",
+        "localize s using cv with r1   // a marker alone: about ±4 mm\nplace plate at s.handover with r2",
+        "Touch after the marker (`cv + touch`), spread the touch points over the faces, bring the handover closer to the touched corner, calibrate the two arms' mounts against each other, or localize with the arm that places.",
     ),
     doc(
         "E0309",

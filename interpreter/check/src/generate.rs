@@ -30,12 +30,26 @@ lab simo_lab {
   station sealer: plate_sealer {
     dock: "sealer", at: pose(x: 600 mm) in world
     marker: aruco(id: 12, size: 30 mm, dict: "4x4_50")
+    touch in marker {
+      top: (10, 10, 0) mm, (100, 10, 0) mm, (55, 70, 0) mm
+      front: (10, -5, -25) mm, (100, -5, -25) mm
+      side: (115, 35, -25) mm
+    }
     handover: pose(x: -80 mm, y: -120 mm, z: 20 mm) in inst
   }
+  // Two arms, each off its mount by up to 0.5 mm per axis, cannot meet a reader's 1 mm
+  // (W0308): this synthetic reader's nest is taken to be as wide as the sealer's, so that every
+  // generated protocol checks clean.
   station reader: plate_reader {
     dock: "reader", at: pose(x: 600 mm) in world
     marker: aruco(id: 13, size: 30 mm, dict: "4x4_50")
+    touch in marker {
+      top: (10, 10, 0) mm, (95, 10, 0) mm, (50, 90, 0) mm
+      front: (10, -5, -20) mm, (95, -5, -20) mm
+      side: (110, 45, -20) mm
+    }
     handover: pose(x: -70 mm, y: -150 mm, z: 15 mm) in inst
+    tolerance: 1.5 mm, 0.5 deg
   }
 }
 "#;
@@ -50,9 +64,8 @@ pub fn long_protocol(lines: usize) -> String {
         cycle += 1;
         let mut chunk = format!("    // cycle {cycle}\n    pick plate: microplate_96 from rack with r2 on failure retry 1\n");
         for station in ["pipetting", "sealer", "reader"] {
-            let strategy = if station == "pipetting" { "cv + touch" } else { "cv" };
             chunk.push_str(&format!(
-                "    goto {station}\n    localize {station} using {strategy} with r1 on failure retry 2\n    {station}.receive\n    \
+                "    goto {station}\n    localize {station} using cv + touch with r1 on failure retry 2\n    {station}.receive\n    \
                  place plate at {station}.handover + offset(z: 2 mm) with r2\n    wait settle + 500 ms\n    {station}.run\n    \
                  {station}.give\n    pick plate from {station}.handover with r2\n    log \"{station} done in cycle\", {cycle}\n"
             ));

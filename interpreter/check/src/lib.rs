@@ -56,6 +56,9 @@ pub struct Checked {
     pub typed: Vec<typed::Protocol>,
     /// The type of every expression of the lab's and models' declarations, by span, for hover.
     pub types: Vec<(labflow_grammar::Span, types::Ty)>,
+    /// Every placement at a station the checker predicted (W0308 warns of those that miss their
+    /// station's tolerance), in the order the protocols reach them.
+    pub predictions: Vec<check::PlacementPrediction>,
 }
 
 impl Checked {
@@ -263,10 +266,13 @@ pub fn check_loaded(loaded: Loaded) -> Checked {
     symbols.compiled_scripts = Some(std::sync::Arc::new(scripts));
     let mut fuel = check::FUEL;
     let mut typed = Vec::new();
+    let mut predictions = Vec::new();
     for item in &symbols.protocols {
         let mut checker = check::Checker::new(&lab, &symbols, item.module, fuel);
         checker.record = true;
+        checker.predict = true;
         checker.protocol(&item.protocol);
+        predictions.append(&mut checker.predictions);
         fuel = checker.fuel_left();
         typed.push(typed::build(&item.protocol, item.module, !checker.gave_up(), &checker.nodes));
         diagnostics.append(&mut checker.diagnostics);
@@ -281,10 +287,13 @@ pub fn check_loaded(loaded: Loaded) -> Checked {
             b.code,
         ))
     });
-    diagnostics.dedup_by(|a, b| a.code == b.code && a.primary.span == b.primary.span);
+    // One problem at one place is reported once, however often a loop's passes or its elements
+    // met it; a placement's prediction is one problem per station, so a loop over stations keeps
+    // each station's.
+    diagnostics.dedup_by(|a, b| a.code == b.code && a.primary.span == b.primary.span && (a.code != "W0308" || a.message == b.message));
     references.sort_by_key(|r| (r.use_span.file, r.use_span.start));
     references.dedup();
     types.sort_by_key(|(span, _)| (span.file, span.start, std::cmp::Reverse(span.end)));
     types.dedup_by(|a, b| a.0 == b.0);
-    Checked { sources: loaded.sources.clone(), loaded, symbols, lab, diagnostics, references, typed, types }
+    Checked { sources: loaded.sources.clone(), loaded, symbols, lab, diagnostics, references, typed, types, predictions }
 }

@@ -178,7 +178,8 @@ fn station_frames_are_known_only_after_localize() {
 fn station_frames_go_stale_when_the_base_moves() {
     let stale = VISIT_A.replace("    a.receive\n", "    goto b\n    goto a\n    a.receive\n");
     check(&with(MOBILE, &stale), &["E0303", "E0303"]);
-    let relocalized = VISIT_A.replace("    a.receive\n", "    goto b\n    goto a\n    localize a using cv with r1\n    a.receive\n");
+    let relocalized =
+        VISIT_A.replace("    a.receive\n", "    goto b\n    goto a\n    localize a using cv + touch with r1\n    a.receive\n");
     check(&with(MOBILE, &relocalized), &[]);
 }
 
@@ -338,7 +339,18 @@ fn a_touch_layout_that_cannot_meet_the_tolerance_warns_with_the_figure() {
     let checked = labflow_check::check("t.lab", &with(&cramped, VISIT_A), None, &NoFiles);
     let codes: Vec<&str> = checked.diagnostics.iter().map(|d| d.code).collect();
     assert_eq!(codes, ["W0308"], "{:?}", checked.diagnostics);
-    assert!(checked.diagnostics[0].message.contains("predicted to place within"), "{}", checked.diagnostics[0].message);
+    let d = &checked.diagnostics[0];
+    // The warning stands at the placement and names the localization that leads to it.
+    assert!(
+        d.message.starts_with("placing at `a` with `r2` after `cv + touch` with `r1` is predicted to miss its tolerance of 1.5 mm"),
+        "{}",
+        d.message
+    );
+    assert_eq!(&with(&cramped, VISIT_A)[d.primary.span.start as usize..d.primary.span.end as usize], "a.handover");
+    // Touch points 2 to 6 mm apart measure the faces' normals over a baseline a seventh of the
+    // example's, so the contact noise dominates, and the hint says how to spread the points.
+    assert!(d.primary.message.contains("contact noise") && d.primary.message.contains("dominates"), "{}", d.primary.message);
+    assert!(d.hint.as_deref().is_some_and(|h| h.contains("spread the touch points")), "{:?}", d.hint);
     // A loop whose count is a parameter is checked to a fixed point over several passes, of which
     // only the last keeps its diagnostics: the warning must survive that too.
     let looped = VISIT_A.replace("protocol p() {\n  repeat 1 {", "protocol p(n: count = 5) {\n  repeat n {");
@@ -346,6 +358,54 @@ fn a_touch_layout_that_cannot_meet_the_tolerance_warns_with_the_figure() {
     let checked = labflow_check::check("t.lab", &with(&cramped, &looped), None, &NoFiles);
     let codes: Vec<&str> = checked.diagnostics.iter().map(|d| d.code).collect();
     assert_eq!(codes, ["W0308"], "{:?}", checked.diagnostics);
+}
+
+#[test]
+fn a_placement_after_a_marker_alone_warns_and_names_the_marker() {
+    // The marker's pose is off by up to ±4 mm per axis and ±1° about each: alone it cannot meet
+    // the sealer's 1.5 mm, whatever the arms do.
+    let cv = VISIT_A.replace("cv + touch with r1", "cv with r1");
+    let checked = labflow_check::check("t.lab", &with(MOBILE, &cv), None, &NoFiles);
+    let codes: Vec<&str> = checked.diagnostics.iter().map(|d| d.code).collect();
+    assert_eq!(codes, ["W0308"], "{:?}", checked.diagnostics);
+    let d = &checked.diagnostics[0];
+    assert!(d.message.contains("after `cv` with `r1`"), "{}", d.message);
+    assert!(d.primary.message.starts_with("the marker pose from `r1`'s camera"), "{}", d.primary.message);
+    // Docking alone leaves the base within ±10 mm and the instrument within ±10 mm of its drawing.
+    let vl = VISIT_A.replace("cv + touch with r1", "vl");
+    let checked = labflow_check::check("t.lab", &with(MOBILE, &vl), None, &NoFiles);
+    let d = checked.diagnostics.iter().find(|d| d.code == "W0308").expect("vl alone misses 1.5 mm");
+    assert!(d.message.contains("after `vl` is predicted"), "{}", d.message);
+    // The touches after the marker bring it within the tolerance (the cell of VISIT_A is clean).
+    check(&with(MOBILE, VISIT_A), &[]);
+}
+
+#[test]
+fn every_station_a_loop_places_at_is_predicted() {
+    // One `place` statement, two stations: each has its own prediction and its own warning.
+    let visit = r#"
+protocol p() {
+  repeat 1 {
+    pick plate: microplate_96 from rack with r2
+    for s in [a, b] {
+      goto s
+      localize s using cv with r1
+      s.receive
+      place plate at s.handover with r2
+      s.run
+      s.give
+      pick plate from s.handover with r2
+    }
+    place plate at rack with r2
+  } recover { log "stopped" }
+}
+"#;
+    let checked = labflow_check::check("t.lab", &with(MOBILE, visit), None, &NoFiles);
+    let warned: Vec<&str> = checked.diagnostics.iter().filter(|d| d.code == "W0308").map(|d| d.message.as_str()).collect();
+    assert_eq!(warned.len(), 2, "{:?}", checked.diagnostics);
+    assert!(warned.iter().any(|m| m.starts_with("placing at `a`")) && warned.iter().any(|m| m.starts_with("placing at `b`")), "{warned:?}");
+    let stations: Vec<&str> = checked.predictions.iter().map(|p| p.station.as_str()).collect();
+    assert_eq!(stations, ["a", "b"]);
 }
 
 // --- 6. recovery coverage ----------------------------------------------------------------------

@@ -16,11 +16,23 @@ fn checked(path: &str) -> Checked {
 }
 
 #[test]
-fn examples_check_with_no_diagnostics() {
+fn examples_check_with_no_diagnostics_but_the_readers_predicted_placement() {
     for path in EXAMPLES {
         let checked = checked(path);
         let messages: Vec<String> = checked.diagnostics.iter().map(|d| format!("{} {}", d.code, d.message)).collect();
-        assert!(messages.is_empty(), "{path}: {messages:#?}");
+        if path.ends_with("cmc.lab") {
+            // The reader's nest allows 1 mm, and the arm that touches it is not the arm that
+            // places: their mounts, each off by up to 0.5 mm per axis, add. The dry-run's Monte
+            // Carlo places about a tenth of the plates outside there (the runtime's
+            // `tests/prediction.rs` holds the two figures together); the other stations allow
+            // 1.5 mm and are predicted within it.
+            assert_eq!(messages.len(), 1, "{messages:#?}");
+            assert!(messages[0].starts_with("W0308 placing at `reader` with `r2` after `cv + touch` with `r1`"), "{messages:#?}");
+            let stations: Vec<&str> = checked.predictions.iter().map(|p| p.station.as_str()).collect();
+            assert_eq!(stations, ["pipetting", "sealer", "reader"]);
+        } else {
+            assert!(messages.is_empty(), "{path}: {messages:#?}");
+        }
     }
 }
 

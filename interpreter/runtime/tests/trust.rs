@@ -344,7 +344,8 @@ fn retries_have_an_upper_bound() {
 #[test]
 fn a_fault_that_never_fired_is_said() {
     let source = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab")).expect("readable");
-    let plan = check(&source, &[]).plan(None, &[]).expect("plans");
+    // (The reader's placement is predicted to miss its 1 mm: W0308, a warning.)
+    let plan = check(&source, &["W0308"]).plan(None, &[]).expect("plans");
     let mut options = DryRunOptions::default();
     // The plan has far fewer than 9999 steps, and far fewer than 10,000 grasps.
     options.sim.faults = vec![Fault::parse("grasp-lost@step=9999").expect("fault"), Fault::parse("grasp-lost@n=10000").expect("fault")];
@@ -482,9 +483,10 @@ lab c {
   arm r1: ur5e { mount: pose() in world, gripper: fingers { open: 130 mm }, camera: eye }
   camera eye { }
   storage rack { at: pose(x: 300 mm, y: -200 mm, z: 50 mm) in world }
-  station sealer { at: pose(x: 400 mm) in world, marker: aruco(id: 1, size: 30 mm, dict: "4x4_50"), handover: pose() in inst, action receive takes 1 s, action run takes 1 s }
+  station sealer { at: pose(x: 400 mm) in world, marker: aruco(id: 1, size: 30 mm, dict: "4x4_50"), handover: pose() in inst, tolerance: 10 mm, 5 deg, action receive takes 1 s, action run takes 1 s }
 }
 "#;
+    // (The tolerance is wide enough for a marker's pose alone, so that no W0308 joins the errors.)
     let body = |steps: &str| {
         format!("{cell}protocol p() {{\n  repeat 1 {{\n    localize sealer using cv with r1\n{steps}  }} recover {{ log \"x\" }}\n}}")
     };
@@ -529,7 +531,9 @@ protocol p() {
 "#;
     let stale = check(source, &["E0303"]);
     assert!(message(&stale, "E0303").contains("`b.inst` is stale"), "{}", message(&stale, "E0303"));
-    check(&source.replace("    localize a using vl\n", "    localize a using vl\n    localize b using cv with r1\n"), &[]);
+    // Localized again, `b` is fresh: the placement is predicted from the camera's marker pose,
+    // which cannot meet 1.5 mm (W0308); while it was stale, there was nothing to predict from.
+    check(&source.replace("    localize a using vl\n", "    localize a using vl\n    localize b using cv with r1\n"), &["W0308"]);
 }
 
 #[test]

@@ -1,4 +1,5 @@
-//! Geometry for localization: fine poses from touch points, pose filters, predicted errors.
+//! Geometry for localization: fine poses from touch points, pose filters, predicted placement
+//! errors.
 //!
 //! Units are millimetres and radians throughout; only the reported figures of [`Prediction`] are in
 //! degrees, because that is how people read an angle error. Poses are `nalgebra::Isometry3<f64>`
@@ -9,7 +10,7 @@ pub mod predict;
 pub mod touch;
 
 pub use filter::{average_poses, filtered_mean, iqr_inliers, quartiles, FilteredPose};
-pub use predict::{predict_handover_error, Prediction};
+pub use predict::{predict_placement, ArmErrors, Placing, Prediction, Probing, Rough, Source, SAMPLES};
 pub use touch::{
     fine_pose_least_squares, fine_pose_six_point, handover_in_world, ideal_touches, pose_error, FinePose, ProbeTarget, TouchLayout, Touches,
 };
@@ -37,6 +38,14 @@ pub enum GeometryError {
     Degenerate(String),
     /// A numeric argument is out of its range, such as a negative tip radius or zero samples.
     InvalidArgument(String),
+    /// The predicted touches met no face of the instrument in more than half of the draws: the
+    /// rough pose is too far off for the probe's travel, or the faces too small.
+    ProbeMisses {
+        /// Draws with a touch that met no face.
+        misses: usize,
+        /// Draws in all.
+        draws: usize,
+    },
 }
 
 impl fmt::Display for GeometryError {
@@ -47,6 +56,9 @@ impl fmt::Display for GeometryError {
             }
             GeometryError::Degenerate(why) => write!(f, "the touch geometry is degenerate: {why}"),
             GeometryError::InvalidArgument(why) => write!(f, "invalid argument: {why}"),
+            GeometryError::ProbeMisses { misses, draws } => {
+                write!(f, "the probe met no face of the instrument in {misses} of {draws} draws of the rough pose")
+            }
         }
     }
 }

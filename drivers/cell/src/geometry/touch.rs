@@ -25,7 +25,7 @@ const MIN_POINTS: [usize; 3] = [3, 2, 1];
 /// The smallest sine of an angle accepted between directions that must not be parallel.
 ///
 /// It is deliberately tiny: it only separates "no answer exists" from "an answer exists". How good
-/// the answer is for a poorly spread layout is the job of `predict_handover_error`, not of this check.
+/// the answer is for a poorly spread layout is the job of `predict_placement`, not of this check.
 const MIN_SINE: f64 = 1e-6;
 
 /// The largest number of Levenberg–Marquardt iterations; the problem converges in a handful, and

@@ -330,6 +330,9 @@ impl Checker<'_> {
                 "not the item held",
             ));
         }
+        if let Some(station) = station {
+            self.predict_placements(station, arm_index, &target, at.span, &state);
+        }
         // A failed place (a stopped move, a collision) leaves the item in the gripper.
         self.may_fail("place", span, state.clone());
         if let Some(station) = station {

@@ -1,6 +1,6 @@
 //! Localization: moving a base to a dock, `localize` by every strategy (which frames become
-//! fresh, which go stale), the moves a localization makes as reach targets, and the touch
-//! prediction (W0308).
+//! fresh, which go stale, and how it was localized, for the prediction of placements), and the
+//! moves a localization makes as reach targets.
 
 use super::*;
 
@@ -203,11 +203,14 @@ impl Checker<'_> {
                 .with_hint(format!("`goto {name}` first")),
             );
         }
-        if has("touch") {
-            if let Some(a) = arm_index {
-                self.predict_touch(station, a, strategy_span);
-            }
-        }
+        // How it was localized, for the prediction of the placements that follow: only a
+        // strategy the checker accepts (one rough pose, touches after it, an arm where one is
+        // used) can be predicted.
+        let valid = parts.len() == strategy.len() && has("vl") != has("cv") && (!needs_arm || arm_index.is_some());
+        let way = valid.then(|| {
+            let rough = if has("vl") { labflow_cell::geometry::Rough::Vl } else { labflow_cell::geometry::Rough::Cv };
+            self.way(prediction::Way { rough, touch: has("touch"), arm: arm_index, span: strategy_span })
+        });
         if let Some(a) = arm_index {
             self.localization_moves(station, a, has("cv"), has("touch"), strategy_span);
         }
@@ -217,6 +220,7 @@ impl Checker<'_> {
         }
         self.may_fail("localize", span, state.clone());
         state.set_localized(station, FRESH);
+        state.set_way(station, way);
         state
     }
 
@@ -287,42 +291,6 @@ impl Checker<'_> {
                     self.reach_of(arm, nearest.1, &marker, span, &format!("the nearest point of the probe's touches of `{name}`"));
                 }
             }
-        }
-    }
-
-    /// Warns when the touch layout cannot meet the station's tolerance: the contact noise of the
-    /// arm's probe, propagated through the fit by a quick seeded Monte Carlo, gives the 95th
-    /// percentile of the handover error. Each station and arm is predicted once.
-    pub(super) fn predict_touch(&mut self, station: usize, arm: usize, span: Span) {
-        let model = &self.lab.stations[station];
-        let Some(Tool::Probe { tip, noise, .. }) = &self.lab.arms[arm].tool else { return };
-        let noise = *noise;
-        let prediction = *self.predicted.entry((station, arm)).or_insert_with(|| {
-            let layout = crate::motion::touch_layout(model)?;
-            let handover = model.handover.as_ref().map(|h| h.isometry()).unwrap_or_else(nalgebra::Isometry3::identity);
-            labflow_cell::geometry::predict_handover_error(&layout, tip.get() / 2.0, &handover, noise.get(), 200, 0x7ac4).ok()
-        });
-        let Some(prediction) = prediction else { return };
-        let tolerance = model.tolerance.clone().unwrap_or(crate::model::DEFAULT_TOLERANCE);
-        let position_bad = prediction.position_95 > tolerance.position.get();
-        let angle_bad = tolerance.angle.is_some_and(|a| prediction.angle_95 > a.get());
-        if position_bad || angle_bad {
-            let angle = tolerance.angle.map(|a| format!(", {} deg", crate::units::format_float(a.get()))).unwrap_or_default();
-            self.diagnostics.push(
-                Diagnostic::warning(
-                    "W0308",
-                    format!(
-                        "touching `{}` is predicted to place within {} mm and {} deg (95%), outside its tolerance of {} mm{angle}",
-                        model.name,
-                        fmt2(prediction.position_95),
-                        fmt2(prediction.angle_95),
-                        crate::units::format_float(tolerance.position.get())
-                    ),
-                    span,
-                    format!("with {} mm contact noise", fmt2(noise.get())),
-                )
-                .with_hint("spread the touch points further apart on larger faces, bring the handover closer to the touched corner, or use a more precise probe"),
-            );
         }
     }
 }

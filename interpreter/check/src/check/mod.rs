@@ -24,9 +24,11 @@ use std::collections::{BTreeSet, HashMap};
 mod flow;
 mod handling;
 mod localization;
+mod prediction;
 mod reach;
 mod sensing;
 mod state;
+pub use prediction::PlacementPrediction;
 pub use state::{Bits, State};
 
 /// Statement visits allowed for one program before the checker gives up (`E0003`). Real
@@ -177,11 +179,14 @@ pub struct Checker<'a> {
     out_of_fuel: Option<Span>,
     /// For each enclosing handler, innermost last: the join of the states its failures leave.
     collectors: Vec<Option<State>>,
-    /// The predicted touch localization error of each station and arm pair (`None` when it
-    /// cannot be predicted), computed once: a loop's body is checked more than once, and the
-    /// diagnostics of all but its last pass are dropped, so the warning is issued on every
-    /// pass and duplicates are removed with the others at the end.
-    predicted: HashMap<(usize, usize), Option<labflow_cell::geometry::Prediction>>,
+    /// Whether to predict placements (W0308): the check whose warnings are kept does; the
+    /// re-checks with parameter values and defaults keep only errors.
+    pub predict: bool,
+    /// The ways stations were localized, by their number in a station's `State::ways`.
+    ways: Vec<prediction::Way>,
+    /// Every placement predicted, once each (a loop's body is checked more than once; its
+    /// warnings, like every diagnostic, are kept from its last pass only).
+    pub predictions: Vec<PlacementPrediction>,
     /// Item names, by their number in a gripper's holds (`FIRST_ITEM + index`).
     items: Vec<String>,
     /// The docks of the lab's stations, by their number in the base's position
@@ -207,7 +212,9 @@ impl<'a> Checker<'a> {
             fuel,
             out_of_fuel: None,
             collectors: Vec::new(),
-            predicted: HashMap::new(),
+            predict: false,
+            ways: Vec::new(),
+            predictions: Vec::new(),
             items: Vec::new(),
             docks: docks(lab),
             repetitions: 1,

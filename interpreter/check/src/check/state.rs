@@ -113,6 +113,9 @@ pub struct State {
     instruments: Vec<u8>,
     /// Per station.
     localized: Vec<u8>,
+    /// Per station: how its latest localization may have been made (numbers of
+    /// `Checker::ways`), for the prediction of a placement there.
+    ways: Vec<Bits>,
     base: Bits,
 }
 
@@ -122,6 +125,7 @@ impl State {
             holds: vec![Bits::single(HOLD_EMPTY); arms],
             instruments: vec![IDLE; stations],
             localized: vec![UNLOCALIZED; stations],
+            ways: vec![Bits::default(); stations],
             base: Bits::single(NOT_DOCKED),
         }
     }
@@ -141,6 +145,9 @@ impl State {
         }
         for (a, b) in self.localized.iter_mut().zip(&other.localized) {
             *a |= b;
+        }
+        for (a, b) in self.ways.iter_mut().zip(&other.ways) {
+            a.union_with(b);
         }
         self.base.union_with(&other.base);
     }
@@ -167,6 +174,16 @@ impl State {
 
     pub fn set_localized(&mut self, station: usize, bits: u8) {
         self.localized[station] = bits;
+    }
+
+    /// How the station's latest localization may have been made.
+    pub fn ways(&self, station: usize) -> &Bits {
+        &self.ways[station]
+    }
+
+    /// The station was just localized this way (`None`: in a way that cannot be predicted).
+    pub fn set_way(&mut self, station: usize, way: Option<usize>) {
+        self.ways[station] = way.map(Bits::single).unwrap_or_default();
     }
 
     /// The base moved: every fresh localization is stale now.
