@@ -17,7 +17,7 @@ fn bench(c: &mut Criterion) {
     ])
     .expect("a valid layout");
     let handover = Isometry3::translation(-60.0, 80.0, 0.0);
-    let arm = ArmErrors { world_from_base: UnitQuaternion::identity(), sigma: 0.0138, level_tool: false };
+    let arm = ArmErrors { world_from_base: UnitQuaternion::identity(), sigma: 0.05, level_tool: false };
     let placing = Placing {
         rough: Rough::Cv,
         inst_from_marker: layout.marker_from_inst().inverse(),

@@ -15,7 +15,7 @@
 //! | base after docking on a VL marker | ±10 mm, ±0.5°, uniform | DESIGN.md: "about ±10 mm after docking on a 3D VL marker" |
 //! | a marker's pose from the wrist camera | ±4 mm per axis, ±1° about each axis, uniform | DESIGN.md: the marker gives "a rough pose, about ±4 mm" |
 //! | a touch contact | σ 0.1 mm per axis, normal | labflow's default for a probe that declares no `noise:`, a touch under impedance control read where the probe's velocity reaches zero |
-//! | where an arm ends a move | σ = the arm's declared repeatability ÷ 3.616, else σ 0.05 mm, per axis, normal | ISO 9283 (see [`sigma_from_repeatability`]); the fallback is the stdlib arms' largest RP (0.05 mm) taken as σ, 3.6 times what it implies, for an arm whose data sheet is not given |
+//! | where an arm ends a move | σ = the arm's declared repeatability, else σ 0.05 mm, per axis, normal | the arm model's data sheet (`stdlib/arms.lab`), taken as σ; ISO 9283's bench figure is about 3.6 σ ([`RP_PER_SIGMA`]), so this allows an arm in a cell (payload, speed, warm-up) several times its bench scatter, the assumption the QR study's reproduction rests on (`tests/qr_study.rs`); the fallback is the stdlib arms' largest (0.05 mm) for an arm whose data sheet is not given |
 //! | each arm's true mount | ±0.5 mm per axis, uniform | labflow's assumption of what calibrating an arm's base against the shared frame leaves; two arms working together see the difference of theirs |
 
 use crate::model;
@@ -33,18 +33,17 @@ use serde::{Deserialize, Serialize};
 /// from their barycentre, plus three standard deviations S_l of those distances (over 30 cycles).
 /// For normal scatter of σ per axis, l follows a Maxwell distribution, with mean 2σ·√(2/π) and
 /// standard deviation σ·√(3 − 8/π), so RP = (2·√(2/π) + 3·√(3 − 8/π))·σ = 3.616·σ. RP is therefore
-/// "a 3σ-ish radius", and σ is RP / 3.616: a GoFa's 0.05 mm is σ 0.0138 mm.
+/// "a 3σ-ish radius": on the bench, a GoFa's 0.05 mm is σ 0.0138 mm.
+///
+/// The twin does not divide by it: it takes an arm's declared repeatability as σ per axis
+/// ([`ErrorModel::arm_sigma`]), a figure for the arm at work in a cell rather than on ISO 9283's
+/// bench, and the QR study's pick scatter is not reached with less (with σ = RP / 3.616 the
+/// twin's picks scatter by 0.088 mm over 200 runs, under the study's 95 % interval of 0.092 to
+/// 0.172 mm).
 pub const RP_PER_SIGMA: f64 = 3.616_087_956_4;
 
-/// The standard deviation per axis of where an arm ends a move, from its ISO 9283 pose
-/// repeatability (see [`RP_PER_SIGMA`]).
-pub fn sigma_from_repeatability(repeatability: Millimetres) -> Millimetres {
-    Millimetres::new(repeatability.get() / RP_PER_SIGMA)
-}
-
-/// σ per axis of an arm that declares no repeatability: the largest RP of the standard library's
-/// arms (0.05 mm, the GoFa's and the UR10e's) taken as σ: an arm of unknown make is assumed 3.6
-/// times less repeatable than the least repeatable of those.
+/// σ per axis of an arm that declares no repeatability: the largest of the standard library's
+/// arms (0.05 mm, the GoFa's and the UR10e's).
 pub const DEFAULT_ARM_SIGMA: Millimetres = Millimetres::new(0.05);
 
 /// σ per axis of a touch contact, for a probe that declares no `noise:`.
@@ -110,10 +109,10 @@ impl ErrorModel {
     };
 
     /// σ per axis of where this arm ends a move, mm: the model's figure for every arm if it has
-    /// one, else the arm's declared repeatability through [`sigma_from_repeatability`], else
+    /// one, else the arm's declared repeatability (see [`RP_PER_SIGMA`] for why not less), else
     /// [`DEFAULT_ARM_SIGMA`].
     pub fn arm_sigma(&self, arm: &model::Arm) -> f64 {
-        self.arm_sigma_mm.unwrap_or_else(|| arm.repeatability.map(sigma_from_repeatability).unwrap_or(DEFAULT_ARM_SIGMA).get())
+        self.arm_sigma_mm.unwrap_or_else(|| arm.repeatability.unwrap_or(DEFAULT_ARM_SIGMA).get())
     }
 
     /// σ per axis of a contact of a probe that declares `noise`, mm.
@@ -200,8 +199,8 @@ mod tests {
         let pi = std::f64::consts::PI;
         let ratio = 2.0 * (2.0 / pi).sqrt() + 3.0 * (3.0 - 8.0 / pi).sqrt();
         assert!((ratio - RP_PER_SIGMA).abs() < 1e-9, "{ratio}");
-        // A GoFa's RP of 0.05 mm is σ 0.0138 mm per axis.
-        assert!((sigma_from_repeatability(Millimetres::new(0.05)).get() - 0.013_827).abs() < 1e-6);
+        // A GoFa's RP of 0.05 mm is σ 0.0138 mm per axis on the bench.
+        assert!((0.05 / RP_PER_SIGMA - 0.013_827).abs() < 1e-6);
     }
 
     #[test]
@@ -230,6 +229,9 @@ mod tests {
             max_force: crate::limits::DEFAULT_MAX_FORCE,
             payload: None,
             repeatability: None,
+            kinematics: None,
+            max_joint_speed: None,
+            joint_ramp: None,
             mount: None,
             tool: None,
             gripper: None,
@@ -238,8 +240,9 @@ mod tests {
             connection: Default::default(),
         };
         assert_eq!(ErrorModel::DEFAULT.arm_sigma(&arm), DEFAULT_ARM_SIGMA.get());
-        arm.repeatability = Some(Millimetres::new(0.01 * RP_PER_SIGMA));
-        assert!((ErrorModel::DEFAULT.arm_sigma(&arm) - 0.01).abs() < 1e-12);
+        arm.repeatability = Some(Millimetres::new(0.03));
+        assert_eq!(ErrorModel::DEFAULT.arm_sigma(&arm), 0.03);
+        assert_eq!(ErrorModel { arm_sigma_mm: Some(0.2), ..ErrorModel::DEFAULT }.arm_sigma(&arm), 0.2);
         assert_eq!(ErrorModel::EXACT.arm_sigma(&arm), 0.0);
         assert_eq!(ErrorModel::DEFAULT.contact_sigma(Millimetres::new(0.3)), 0.3);
         assert_eq!(ErrorModel::EXACT.contact_sigma(Millimetres::new(0.3)), 0.0);

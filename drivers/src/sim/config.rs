@@ -2,6 +2,21 @@
 
 use crate::twin::ErrorModel;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The scanner study (UR5e, 70 mm ArUco landmarks, 24 targets, 10 presses each) reports the
+/// repeatability of presses at one target as σ 1.78 mm (x) and 1.74 mm (y): the spread of one
+/// press about the target's own mean, which is the press-to-press error plus the frame noise
+/// left after averaging 30 frames (1.8 mm/√30 = 0.33 mm), so a press alone is
+/// √(1.76² − 0.33²) = 1.73 mm, taken as 1.73 mm on both axes.
+pub const SCANNER_PRESS_SIGMA_MM: f64 = 1.73;
+
+/// The same study's mean absolute error per axis, 3.07 mm (x) and 3.22 mm (y), is that of a
+/// zero-mean normal error of σ = mean·√(π/2): 3.85 mm and 4.04 mm, 3.94 mm on average. What the
+/// repeatability does not explain is the same for every press from a marker, a bias:
+/// √(3.94² − 1.76²) = 3.53 mm per axis. Its check: the mean Euclidean error of a planar normal
+/// error of 3.94 mm per axis is σ·√(π/2) = 4.94 mm, and the study measured 4.88 mm.
+pub const LANDMARK_SIGMA_MM: f64 = 3.53;
 
 /// Noise and disturbance figures. The defaults of the cell's errors are the error model's
 /// (`labflow_cell::twin::ErrorModel::DEFAULT`, where each is documented), the figures the
@@ -26,20 +41,38 @@ pub struct SimConfig {
     /// figure the checker's W0308 prediction uses too).
     pub touch_sigma_mm: Option<f64>,
     /// Standard deviation of where an arm ends a move (and of where it reads a touch), mm, for
-    /// every arm; `None` uses each arm's declared repeatability, converted as ISO 9283 defines
-    /// it (`twin::sigma_from_repeatability`), or `twin::DEFAULT_ARM_SIGMA` for an arm without one.
+    /// every arm; `None` uses each arm's declared repeatability as σ (`twin::ErrorModel::arm_sigma`),
+    /// or `twin::DEFAULT_ARM_SIGMA` for an arm without one.
     pub arm_sigma_mm: Option<f64>,
     /// How far each arm's true mount is from its declared one: ±mm per axis (the cell's
     /// calibration). Two arms working together see the difference of theirs.
     pub mount_mm: f64,
     /// Standard deviation of a QR corner, pixels.
     pub qr_pixel_sigma: f64,
-    /// The hand-held scanner: standard deviation of a marker-based pose, mm, and the share of
-    /// frames that are gross outliers (30 mm off).
+    /// The hand-held scanner: standard deviation of one frame's marker-based pose, mm, and the
+    /// share of frames that are gross outliers (30 mm off). Frames are averaged, so these matter
+    /// little: σ/√30 is 0.33 mm over 30 frames.
     pub scanner_sigma_mm: f64,
     pub scanner_outliers: f64,
-    /// How far each landmark marker truly stands from its declared pose: ±mm in x and y.
-    pub landmark_mm: f64,
+    /// Where the person puts the scanner's tip on the object, each time they press its button:
+    /// standard deviation per axis in the table's plane, mm. The same for every frame of that
+    /// press, so averaging frames does not remove it.
+    pub scanner_press_sigma_mm: f64,
+    /// How far each landmark marker truly stands from its declared pose: standard deviation per
+    /// axis in the table's plane, mm (markers are placed and measured by hand). The same for
+    /// every press that localizes from that marker: a bias.
+    pub landmark_sigma_mm: f64,
+    /// Each zone's pixel → table calibration as its homography file reports the fit (its
+    /// `[fit]` section), by zone name. Per run the twin draws a calibration error of the size
+    /// those residuals imply (see [`HomographyFit::point_sigma_mm`]) and the run maps pixels
+    /// with the erring homography, as a real cell does; a zone without one maps exactly.
+    #[serde(default)]
+    pub homography_fits: BTreeMap<String, HomographyFit>,
+    /// How long one QR detection takes on a frame, s: labflow's own detector, capture included
+    /// (the benchmark's 31 ms for the sorting table, and a frame's wait); the QR study's Python
+    /// pipeline (detailEnhance + pyzbar) takes about 0.8 s.
+    #[serde(default = "default_qr_detect_s")]
+    pub qr_detect_s: f64,
     /// How long the base drives between stations, s.
     pub navigation_s: f64,
     /// How long docking on a VL marker takes, s.
@@ -72,7 +105,10 @@ impl Default for SimConfig {
             qr_pixel_sigma: 0.5,
             scanner_sigma_mm: 1.8,
             scanner_outliers: 0.05,
-            landmark_mm: 5.0,
+            scanner_press_sigma_mm: SCANNER_PRESS_SIGMA_MM,
+            landmark_sigma_mm: LANDMARK_SIGMA_MM,
+            homography_fits: BTreeMap::new(),
+            qr_detect_s: default_qr_detect_s(),
             navigation_s: 30.0,
             docking_s: 15.0,
             qr_items: 22,
@@ -106,8 +142,10 @@ impl SimConfig {
             qr_pixel_sigma: 0.0,
             scanner_sigma_mm: 0.0,
             scanner_outliers: 0.0,
-            landmark_mm: 0.0,
+            scanner_press_sigma_mm: 0.0,
+            landmark_sigma_mm: 0.0,
             qr_unknown: 0.0,
+            homography_fits: BTreeMap::new(),
             faults: Vec::new(),
             ..SimConfig::default()
         }
@@ -129,6 +167,30 @@ impl SimConfig {
             arm_sigma_mm: self.arm_sigma_mm,
             mount_mm: self.mount_mm,
         }
+    }
+}
+
+fn default_qr_detect_s() -> f64 {
+    0.1
+}
+
+/// How well a zone's homography reproduced the point pairs it was fitted to: how many, and the
+/// RMS of their residuals (mm, in the table's plane).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HomographyFit {
+    pub points: usize,
+    pub rms_mm: f64,
+}
+
+impl HomographyFit {
+    /// The error of one calibration point, mm per axis, that the residuals imply: a homography
+    /// has 8 parameters, 4 per axis, so the residuals of n points keep 1 − 4/n of the points'
+    /// variance: σ = rms / √(2·(1 − 4/n)). Four points fit exactly and say nothing: `None`.
+    pub fn point_sigma_mm(&self) -> Option<f64> {
+        if self.points <= 4 || !self.rms_mm.is_finite() || self.rms_mm < 0.0 {
+            return None;
+        }
+        Some(self.rms_mm / (2.0 * (1.0 - 4.0 / self.points as f64)).sqrt())
     }
 }
 

@@ -33,8 +33,8 @@ fn disconnected(device: &str) -> DriverError {
 
 /// Pixels per millimetre of the simulated QR camera at its observation pose.
 pub const QR_PIXELS_PER_MM: f64 = 4.8;
-const IMAGE_WIDTH: f64 = 1920.0;
-const IMAGE_HEIGHT: f64 = 1080.0;
+pub(crate) const IMAGE_WIDTH: f64 = 1920.0;
+pub(crate) const IMAGE_HEIGHT: f64 = 1080.0;
 
 /// The simulated camera's homography for a zone: undistorted pixel → zone frame (mm). The
 /// camera looks straight down from the observation pose (tool turned 180° about x), so image x
@@ -56,12 +56,15 @@ pub struct SimArm {
     pub world: Shared,
 }
 
-/// Time for a move: distance at speed, or the rotation at 90°/s, whichever is longer, plus a
-/// settling time.
+/// How long an arm takes to settle at the end of a move.
+const SETTLE: Seconds = Seconds::new(0.2);
+
+/// Time for a move of an arm whose joints are not modelled: distance at speed, or the rotation
+/// at 90°/s, whichever is longer, plus a settling time.
 fn move_seconds(from: &Pose, to: &Pose, speed: MillimetresPerSecond) -> Seconds {
     let distance = Millimetres::new((to.translation.vector - from.translation.vector).norm());
     let angle = from.rotation.angle_to(&to.rotation).to_degrees();
-    (distance / speed.max(MillimetresPerSecond::new(1e-6))).max(Seconds::new(angle / 90.0)) + Seconds::new(0.2)
+    (distance / speed.max(MillimetresPerSecond::new(1e-6))).max(Seconds::new(angle / 90.0)) + SETTLE
 }
 
 #[async_trait]
@@ -88,10 +91,29 @@ impl Arm for SimArm {
                 }
                 return Err(DriverError::GraspLost);
             }
+            let joints = world.lab.arm(&self.name).and_then(|a| a.joints().map(|j| (j, a.max_speed)));
             let sigma = world.arm_sigma(&self.name);
             let noise = world.normal_vector(sigma);
             let Some(state) = world.arms.get_mut(&self.name) else { return Err(disconnected(&self.name)) };
-            let seconds = move_seconds(&state.pose, target, speed);
+            let seconds = match joints.as_ref().and_then(|(j, top)| j.geometry().map(|g| (j, g, *top))) {
+                // An arm whose joints are modelled moves joint by joint (Dobot's `MovJ`): the
+                // slowest joint's trapezoid at the commanded share of the top speed. A target its
+                // joints cannot reach is timed as before and forgets the joints: the checker does
+                // not prove joint ranges yet, so the twin does not refuse what it accepted.
+                Some((model, geometry, top)) => {
+                    let t = target.translation.vector;
+                    let yaw = crate::pose::rpy_of(&target.rotation).2.get();
+                    let near = state.joints.map(|q| q[3]).unwrap_or(0.0);
+                    let q = geometry.inverse([t.x, t.y, t.z], yaw, near);
+                    let seconds = match (state.joints, q) {
+                        (Some(from), Some(to)) => model.motion(speed.get() / top.get().max(1e-9)).move_seconds(&from, &to) + SETTLE,
+                        _ => move_seconds(&state.pose, target, speed),
+                    };
+                    state.joints = q;
+                    seconds
+                }
+                None => move_seconds(&state.pose, target, speed),
+            };
             state.pose = Isometry3::from_parts(Translation3::from(target.translation.vector + noise), target.rotation);
             seconds
         };
@@ -235,13 +257,22 @@ fn grasp(world: &mut World, arm: &str) -> Result<(), DriverError> {
         let nearest = parts
             .iter()
             .enumerate()
-            .map(|(i, p)| (i, (p.x - tool.translation.x).hypot(p.y - tool.translation.y)))
+            .map(|(i, p)| (i, tool.translation.x - p.x, tool.translation.y - p.y))
+            .map(|(i, dx, dy)| (i, dx.hypot(dy), dx, dy))
             .min_by(|a, b| a.1.total_cmp(&b.1));
-        if let Some((index, error)) = nearest {
+        if let Some((index, error, dx, dy)) = nearest {
+            let (error_x, error_y) = (Millimetres::new(dx), Millimetres::new(dy));
             if error <= 5.0 {
                 let part = world.parts.get_mut(&zone).map(|p| p.remove(index));
                 if let Some(part) = part {
-                    world.report.picks.push(Pick { what: part.label.clone(), error: Millimetres::new(error), held: true });
+                    world.report.picks.push(Pick {
+                        what: part.label.clone(),
+                        error: Millimetres::new(error),
+                        error_x,
+                        error_y,
+                        held: true,
+                        object: None,
+                    });
                     if let Some(state) = world.arms.get_mut(arm) {
                         state.holding = Some(Held::Part { label: part.label });
                     }
@@ -249,7 +280,14 @@ fn grasp(world: &mut World, arm: &str) -> Result<(), DriverError> {
                 }
             }
             if error <= 30.0 {
-                world.report.picks.push(Pick { what: "a part".to_string(), error: Millimetres::new(error), held: false });
+                world.report.picks.push(Pick {
+                    what: "a part".to_string(),
+                    error: Millimetres::new(error),
+                    error_x,
+                    error_y,
+                    held: false,
+                    object: None,
+                });
                 return Err(DriverError::GraspFailed);
             }
         }
@@ -260,13 +298,21 @@ fn grasp(world: &mut World, arm: &str) -> Result<(), DriverError> {
         .iter()
         .enumerate()
         .filter(|(i, _)| world.scanner_at == Some(*i) || !world.taken.get(*i).copied().unwrap_or(true))
-        .map(|(i, t)| (i, (t.coords - world_from_tool.translation.vector).xy().norm()))
+        .map(|(i, t)| (i, (world_from_tool.translation.vector - t.coords).xy()))
+        .map(|(i, d)| (i, d.norm(), d))
         .min_by(|a, b| a.1.total_cmp(&b.1));
-    if let Some((index, error)) = target {
+    if let Some((index, error, d)) = target {
         let tolerance = if vacuum { 5.0 } else { (open / 2.0 - 20.0).max(5.0) };
         if error <= 60.0 {
             let held = error <= tolerance;
-            world.report.picks.push(Pick { what: format!("target {}", index + 1), error: Millimetres::new(error), held });
+            world.report.picks.push(Pick {
+                what: format!("target {}", index + 1),
+                error: Millimetres::new(error),
+                error_x: Millimetres::new(d.x),
+                error_y: Millimetres::new(d.y),
+                held,
+                object: Some(index),
+            });
             if !held {
                 return Err(DriverError::GraspFailed);
             }
@@ -416,7 +462,8 @@ impl Vision for SimVision {
     }
 
     async fn detect_qr(&self) -> Result<Vec<QrDetection>, DriverError> {
-        take(Seconds::new(0.1)).await;
+        let seconds = Seconds::new(lock(&self.world).config.qr_detect_s.max(0.0));
+        take(seconds).await;
         let mut world = lock(&self.world);
         if world.fault(FaultKind::QrUnreadable) {
             return Err(DriverError::QrUnreadable);
@@ -565,6 +612,8 @@ impl Trigger for SimScannerButton {
                 0
             });
             world.scanner_at = Some(next);
+            let sigma = world.config.scanner_press_sigma_mm;
+            world.scanner_press = Vector3::new(world.normal(sigma), world.normal(sigma), 0.0);
             Seconds::new(3.0 + world.uniform(2.5) + 2.5)
         };
         take(seconds).await;
