@@ -55,6 +55,9 @@ pub struct Checked {
     /// What the checker found: every protocol (`symbols.protocols`' order), the tree the plan
     /// is lowered from; every declaration; the imports. Editors read it.
     pub typed: typed::Tree,
+    /// Every placement at a station the checker predicted (W0308 warns of those that miss their
+    /// station's tolerance), in the order the protocols reach them.
+    pub predictions: Vec<check::PlacementPrediction>,
 }
 
 impl Checked {
@@ -266,10 +269,13 @@ pub fn check_loaded(loaded: Loaded) -> Checked {
     symbols.compiled_scripts = Some(std::sync::Arc::new(scripts));
     let mut fuel = check::FUEL;
     let mut protocols = Vec::new();
+    let mut predictions = Vec::new();
     for item in &symbols.protocols {
         let mut checker = check::Checker::new(&lab, &symbols, item.module, fuel);
         checker.record = true;
+        checker.predict = true;
         checker.protocol(&item.protocol);
+        predictions.append(&mut checker.predictions);
         fuel = checker.fuel_left();
         protocols.push(typed::protocol(&item.protocol, item.module, !checker.gave_up(), &checker.nodes));
         diagnostics.append(&mut checker.diagnostics);
@@ -283,8 +289,11 @@ pub fn check_loaded(loaded: Loaded) -> Checked {
             b.code,
         ))
     });
-    diagnostics.dedup_by(|a, b| a.code == b.code && a.primary.span == b.primary.span);
+    // One problem at one place is reported once, however often a loop's passes or its elements
+    // met it; a placement's prediction is one problem per station, so a loop over stations keeps
+    // each station's.
+    diagnostics.dedup_by(|a, b| a.code == b.code && a.primary.span == b.primary.span && (a.code != "W0308" || a.message == b.message));
     let typed = typed::Tree { protocols, decls, imports };
     let references = typed.references();
-    Checked { sources: loaded.sources.clone(), loaded, symbols, lab, diagnostics, references, typed }
+    Checked { sources: loaded.sources.clone(), loaded, symbols, lab, diagnostics, references, typed, predictions }
 }
