@@ -420,8 +420,10 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
             "cv" => (Some(Rough::Cv), false),
             "cv+touch" => (Some(Rough::Cv), true),
             "vl+touch" => (Some(Rough::Vl), true),
+            "vl+cv" => (Some(Rough::VlCv), false),
+            "vl+cv+touch" => (Some(Rough::VlCv), true),
             other => {
-                errln!("error: unknown strategy `{other}`; use vl, cv, cv+touch or vl+touch");
+                errln!("error: unknown strategy `{other}`; use vl, cv, cv+touch, vl+touch, vl+cv or vl+cv+touch");
                 return EXIT_USAGE;
             }
         });

@@ -63,7 +63,7 @@ pub fn completion(server: &Server, params: CompletionParams) -> Option<Completio
         }
         "on" if head.contains("scan") => return Some(CompletionResponse::Array(filter(entities(&[Kind::Zone]), partial))),
         "using" => {
-            for s in ["cv + touch", "cv", "vl", "vl + touch"] {
+            for s in ["cv + touch", "cv", "vl", "vl + touch", "vl + cv + touch", "vl + cv"] {
                 items.push(item(s, CompletionItemKind::ENUM_MEMBER, "localization strategy".to_string()));
             }
             return Some(CompletionResponse::Array(filter(items, partial)));

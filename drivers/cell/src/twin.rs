@@ -13,7 +13,7 @@
 //! | instrument off its nominal pose | ±10 mm in x and y, ±5° about z, uniform | labflow's assumption of how far an instrument is put down from where it was drawn; the published strategy comparison rotated instruments by up to ±90° (`--disturbance`) |
 //! | base at a waypoint | ±50 mm, ±2°, uniform | DESIGN.md: SLAM navigation of a MiR-class base, "about ±50 mm at a waypoint" |
 //! | base after docking on a VL marker | ±10 mm, ±0.5°, uniform | DESIGN.md: "about ±10 mm after docking on a 3D VL marker" |
-//! | a marker's pose from the wrist camera | ±4 mm per axis, ±1° about each axis, uniform | DESIGN.md: the marker gives "a rough pose, about ±4 mm" |
+//! | a marker's pose from the wrist camera | σ 2 mm per axis, σ 0.5° about each axis, normal | DESIGN.md: the marker gives "a rough pose, about ±4 mm", read as the 95 % bound of a pose estimate's error (2σ), which is not bounded; the angle's ±1° is labflow's estimate for a 30 mm marker seen from 300 mm, taken the same way |
 //! | a touch contact | σ 0.1 mm per axis, normal | labflow's default for a probe that declares no `noise:`, a touch under impedance control read where the probe's velocity reaches zero |
 //! | where an arm ends a move | σ = the arm's declared repeatability, else σ 0.05 mm, per axis, normal | the arm model's data sheet (`stdlib/arms.lab`), taken as σ; ISO 9283's bench figure is about 3.6 σ ([`RP_PER_SIGMA`]), so this allows an arm in a cell (payload, speed, warm-up) several times its bench scatter, the assumption the QR study's reproduction rests on (`tests/qr_study.rs`); the fallback is the stdlib arms' largest (0.05 mm) for an arm whose data sheet is not given |
 //! | each arm's true mount | ±0.5 mm per axis, uniform | labflow's assumption of what calibrating an arm's base against the shared frame leaves; two arms working together see the difference of theirs |
@@ -63,8 +63,8 @@ pub struct ErrorModel {
     /// The base's error after docking on a VL marker.
     pub docking_mm: f64,
     pub docking_deg: f64,
-    /// The error of a marker's pose from the camera: ±mm along each of the marker's axes, ±deg
-    /// about each.
+    /// The error of a marker's pose from the camera: σ mm along each of the marker's axes, σ deg
+    /// about each (normal).
     pub marker_mm: f64,
     pub marker_deg: f64,
     /// σ of a touch contact, mm; `None` uses each probe's declared `noise` (which is
@@ -86,8 +86,8 @@ impl ErrorModel {
         waypoint_deg: 2.0,
         docking_mm: 10.0,
         docking_deg: 0.5,
-        marker_mm: 4.0,
-        marker_deg: 1.0,
+        marker_mm: 2.0,
+        marker_deg: 0.5,
         touch_sigma_mm: None,
         arm_sigma_mm: None,
         mount_mm: 0.5,
@@ -168,15 +168,15 @@ pub fn planar<R: RngExt + ?Sized>(rng: &mut R, mm: f64, deg: f64) -> Isometry3<f
     Isometry3::from_parts(Translation3::new(x, y, 0.0), rotation_from_rpy(zero, zero, Degrees::new(yaw)))
 }
 
-/// A small rigid motion: ±mm along each axis, then ±deg of roll, pitch and yaw, drawn in that
-/// order (a marker pose's error, applied in the marker's frame).
+/// A small rigid motion: normal with σ `mm` along each axis, then σ `deg` of roll, pitch and
+/// yaw, drawn in that order (a marker pose's error, applied in the marker's frame).
 pub fn jitter<R: RngExt + ?Sized>(rng: &mut R, mm: f64, deg: f64) -> Isometry3<f64> {
-    let x = uniform(rng, mm);
-    let y = uniform(rng, mm);
-    let z = uniform(rng, mm);
-    let roll = uniform(rng, deg);
-    let pitch = uniform(rng, deg);
-    let yaw = uniform(rng, deg);
+    let x = normal(rng, mm);
+    let y = normal(rng, mm);
+    let z = normal(rng, mm);
+    let roll = normal(rng, deg);
+    let pitch = normal(rng, deg);
+    let yaw = normal(rng, deg);
     Isometry3::from_parts(Translation3::new(x, y, z), rotation_from_rpy(Degrees::new(roll), Degrees::new(pitch), Degrees::new(yaw)))
 }
 

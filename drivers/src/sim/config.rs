@@ -36,6 +36,16 @@ pub const TOUCH_OUTLIERS: f64 = 0.0002;
 /// 150 mm from the marker by 2 to 9 mm: most such placements miss their nest.
 pub const TOUCH_OUTLIER_MM: (f64, f64) = (1.0, 5.0);
 
+/// How long one touch takes beyond the probe's travel to the face: 3.5 s. The CMC study found a
+/// localization by marker and touches took about twice as long as one by docking alone. Docking
+/// takes [`SimConfig::docking_s`] (15 s) and the marker about 2 s (the arm's move to look at it),
+/// so the six touches take about 28 s, some 4.7 s each: the probe's travel of about 10 mm at
+/// 10 mm/s (1 s) and the arm's move to the next touch's start (about 0.2 s) leave 3.5 s for
+/// what a touch under impedance control spends still or slow: settling on the face until its
+/// velocity reads zero, and backing off it before the arm moves on.
+/// (`interpreter/runtime/tests/studies.rs` asserts the ratio.)
+pub const TOUCH_CONTACT_S: f64 = 3.5;
+
 /// Noise and disturbance figures. The defaults of the cell's errors are the error model's
 /// (`labflow_cell::twin::ErrorModel::DEFAULT`, where each is documented), the figures the
 /// checker predicts placements with, so the simulator and the prediction cannot drift apart.
@@ -52,7 +62,7 @@ pub struct SimConfig {
     /// The base's error after docking on a VL marker.
     pub docking_mm: f64,
     pub docking_deg: f64,
-    /// The error of a marker pose from the camera: ±mm per axis, ±deg per axis.
+    /// The error of a marker pose from the camera: σ mm per axis, σ deg per axis (normal).
     pub marker_mm: f64,
     pub marker_deg: f64,
     /// Standard deviation of a touch contact, mm; `None` uses each probe's declared `noise` (the
@@ -94,6 +104,10 @@ pub struct SimConfig {
     /// pipeline (detailEnhance + pyzbar) takes about 0.8 s.
     #[serde(default = "default_qr_detect_s")]
     pub qr_detect_s: f64,
+    /// How long a touch takes beyond the probe's travel to the face, s: holding still until
+    /// the controller reads a contact, and backing off ([`TOUCH_CONTACT_S`]).
+    #[serde(default = "default_touch_contact_s")]
+    pub touch_contact_s: f64,
     /// How long the base drives between stations, s.
     pub navigation_s: f64,
     /// How long docking on a VL marker takes, s.
@@ -131,6 +145,7 @@ impl Default for SimConfig {
             landmark_sigma_mm: LANDMARK_SIGMA_MM,
             homography_fits: BTreeMap::new(),
             qr_detect_s: default_qr_detect_s(),
+            touch_contact_s: TOUCH_CONTACT_S,
             navigation_s: 30.0,
             docking_s: 15.0,
             qr_items: 22,
@@ -195,6 +210,10 @@ impl SimConfig {
 
 fn default_qr_detect_s() -> f64 {
     0.1
+}
+
+fn default_touch_contact_s() -> f64 {
+    TOUCH_CONTACT_S
 }
 
 /// How well a zone's homography reproduced the point pairs it was fitted to: how many, and the

@@ -379,6 +379,7 @@ impl TouchProbe for SimProbe {
                 }
             }
             let speed = speed.max(MillimetresPerSecond::new(1e-6));
+            let contact_s = Seconds::new(world.config.touch_contact_s.max(0.0));
             let (result, seconds, tip) = match best {
                 Some((s, contact)) if !world.fault(FaultKind::NoContact) => {
                     let sigma = world.config.touch_sigma_mm.unwrap_or(self.noise.get());
@@ -394,13 +395,9 @@ impl TouchProbe for SimProbe {
                         let short = lo + (hi - lo) * (world.uniform(0.5) + 0.5);
                         noisy -= dir_w * short;
                     }
-                    (Ok(base.inverse() * noisy), Millimetres::new(s) / speed + Seconds::new(1.0), base.inverse() * contact)
+                    (Ok(base.inverse() * noisy), Millimetres::new(s) / speed + contact_s, base.inverse() * contact)
                 }
-                _ => (
-                    Err(DriverError::NoContact { travel }),
-                    travel / speed + Seconds::new(1.0),
-                    start + direction.into_inner() * travel.get(),
-                ),
+                _ => (Err(DriverError::NoContact { travel }), travel / speed + contact_s, start + direction.into_inner() * travel.get()),
             };
             // The arm ends where the probe stopped (the flange taken at the tip: the simulator
             // keeps no tool geometry), so its next move is timed from there.

@@ -445,7 +445,7 @@ impl Context<'_> {
                         c.write(Resource::Camera(camera));
                     }
                 }
-                if *rough == Some(Rough::Vl) {
+                if rough.is_some_and(Rough::docks) {
                     // Docking moves the base, and every arm it carries with it.
                     if let Some(base) = lab.bases.first() {
                         self.carried(&base.name, &mut c);

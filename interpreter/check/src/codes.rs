@@ -223,7 +223,7 @@ pub const CODES: &[CodeDoc] = &[
     doc(
         "E0305",
         "localization cannot work",
-        "The chosen strategy needs something the station or the lab lacks: `cv` needs the station's marker, `touch` its touch points and a rough pose first, `vl` a base, a docking marker and the nominal pose; arm-based strategies need `with ARM`.",
+        "The chosen strategy needs something the station or the lab lacks: `cv` needs the station's marker, `touch` its touch points and a rough pose first, `vl` a base, a docking marker and the nominal pose; arm-based strategies need `with ARM`. `vl + cv` docks first and then sees the marker, and needs what both need.",
         "localize sealer using touch with r1",
         "Declare what the strategy needs, or choose another strategy.",
     ),

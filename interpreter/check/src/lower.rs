@@ -215,7 +215,9 @@ impl<'a> Lowering<'a> {
             StmtKind::Localize { station, strategy, arm } => {
                 let station = self.expr(station);
                 let has = |p: &str| strategy.iter().any(|s| s.name == p);
-                let rough = if has("vl") {
+                let rough = if has("vl") && has("cv") {
+                    Some(Rough::VlCv)
+                } else if has("vl") {
                     Some(Rough::Vl)
                 } else if has("cv") {
                     Some(Rough::Cv)

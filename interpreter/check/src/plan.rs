@@ -209,6 +209,23 @@ pub enum Rough {
     Vl,
     /// From the fiducial marker seen by the arm's camera.
     Cv,
+    /// Docking on the VL marker first, then the fiducial marker seen by the arm's camera: the
+    /// camera looks where the docked base puts the station (within docking's ±10 mm rather than a
+    /// waypoint's ±50 mm), and the marker gives the pose (`vl + cv`, the CMC study's full
+    /// strategy with `+ touch`).
+    VlCv,
+}
+
+impl Rough {
+    /// Whether it docks the base (and so moves every arm the base carries).
+    pub fn docks(self) -> bool {
+        matches!(self, Rough::Vl | Rough::VlCv)
+    }
+
+    /// Whether the arm's camera sees the station's marker.
+    pub fn sees(self) -> bool {
+        matches!(self, Rough::Cv | Rough::VlCv)
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -432,6 +432,29 @@ fn a_placement_after_a_marker_alone_warns_and_names_the_marker() {
 }
 
 #[test]
+fn the_studys_full_strategy_docks_then_sees_then_touches_in_one_localize() {
+    // `vl + cv + touch`: docking on the VL marker, the marker from the camera, then six touches.
+    let full = VISIT_A.replace("cv + touch with r1", "vl + cv + touch with r1");
+    let checked = labflow_check::check("t.lab", &with(MOBILE, &full), None, &NoFiles);
+    assert!(checked.diagnostics.is_empty(), "{:?}", checked.diagnostics);
+    assert_eq!(checked.predictions.len(), 1);
+    assert_eq!(checked.predictions[0].strategy, "vl + cv + touch");
+    let plan = checked.plan(None, &[]).expect("plans");
+    let json = serde_json::to_string(&plan).expect("serializes");
+    assert!(json.contains(r#""rough":"vl_cv","touch":true"#), "{json}");
+    // It needs what both rough poses need: `b` has no VL marker and no nominal pose, and no touch
+    // points; a lab without a base cannot dock at all.
+    let at_b = full.replace("localize a", "localize b").replace("goto a", "goto b").replace("a.", "b.");
+    let checked = labflow_check::check("t.lab", &with(MOBILE, &at_b), None, &NoFiles);
+    let codes: Vec<&str> = checked.diagnostics.iter().map(|d| d.code).collect();
+    assert!(codes.contains(&"E0305"), "{:?}", checked.diagnostics);
+    let camera_and_dock = VISIT_A.replace("cv + touch with r1", "vl + cv with r1");
+    let checked = labflow_check::check("t.lab", &with(MOBILE, &camera_and_dock), None, &NoFiles);
+    let d = checked.diagnostics.iter().find(|d| d.code == "W0308").expect("the marker alone misses 1.5 mm");
+    assert!(d.message.contains("after `vl + cv` with `r1`"), "{}", d.message);
+}
+
+#[test]
 fn every_station_a_loop_places_at_is_predicted() {
     // One `place` statement, two stations: each has its own prediction and its own warning.
     let visit = r#"

@@ -27,7 +27,7 @@ fn examples_check_with_no_diagnostics_but_the_readers_predicted_placement() {
             // `tests/prediction.rs` holds the two figures together); the other stations allow
             // 1.5 mm and are predicted within it.
             assert_eq!(messages.len(), 1, "{messages:#?}");
-            assert!(messages[0].starts_with("W0308 placing at `reader` with `r2` after `cv + touch` with `r1`"), "{messages:#?}");
+            assert!(messages[0].starts_with("W0308 placing at `reader` with `r2` after `vl + cv + touch` with `r1`"), "{messages:#?}");
             let stations: Vec<&str> = checked.predictions.iter().map(|p| p.station.as_str()).collect();
             assert_eq!(stations, ["pipetting", "sealer", "reader"]);
         } else {

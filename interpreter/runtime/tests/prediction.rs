@@ -98,7 +98,7 @@ const RUNS: usize = 1500;
 fn the_predicted_95th_percentile_agrees_with_the_monte_carlos_within_ten_percent() {
     let mut failures = Vec::new();
     for seed in 0..3u64 {
-        for strategy in ["vl", "cv", "cv + touch", "vl + touch"] {
+        for strategy in ["vl", "cv", "cv + touch", "vl + touch", "vl + cv + touch"] {
             let source = format!("{}{}", cell(seed), visit(strategy));
             let checked = labflow_check::check("generated.lab", &source, None, &NoFiles);
             let errors: Vec<String> =
@@ -137,6 +137,62 @@ fn the_predicted_95th_percentile_agrees_with_the_monte_carlos_within_ten_percent
                     "cell {seed}, {strategy}: predicted {:.3} mm / {:.3}°, Monte Carlo {:.3} mm / {:.3}°",
                     p.position_95, p.angle_95, station.p95_mm, station.p95_deg
                 ));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+/// `protocols/cmc.lab`, one cycle, localized every way: each station's predicted 95th
+/// percentile against the Monte Carlo's, within 10 %, and the warning where the Monte Carlo
+/// misses the tolerance. (The README quotes these figures.)
+#[test]
+fn the_cmc_stations_are_predicted_as_the_monte_carlo_places_them_by_every_strategy() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab");
+    let source = std::fs::read_to_string(path).expect("readable");
+    let written = "localize s using vl + cv + touch with r1";
+    assert!(source.contains(written));
+    let mut failures = Vec::new();
+    for strategy in ["vl", "cv", "cv + touch", "vl + touch", "vl + cv + touch"] {
+        let with = if strategy == "vl" { String::new() } else { " with r1".to_string() };
+        let localized = source.replacen(written, &format!("localize s using {strategy}{with}"), 1);
+        let checked = labflow_check::check("cmc.lab", &localized, None, &NoFiles);
+        assert_eq!(checked.errors(), 0, "{strategy}: {:?}", checked.diagnostics);
+        let plan = checked.plan(None, &[("cycles".to_string(), "1".to_string())]).expect("plans");
+        let mc = monte_carlo(&plan, &DryRunOptions::default(), 1_000, 2, &|_| {});
+        let stations: Vec<&str> = checked.predictions.iter().map(|p| p.station.as_str()).collect();
+        assert_eq!(stations, ["pipetting", "sealer", "reader"], "{strategy}");
+        for predicted in &checked.predictions {
+            let station = &mc.stations[&predicted.station];
+            let p = &predicted.prediction;
+            let position = p.position_95 / station.p95_mm - 1.0;
+            let outside = 1.0 - station.tolerance_rate;
+            let warned = checked
+                .diagnostics
+                .iter()
+                .any(|d| d.code == "W0308" && d.message.starts_with(&format!("placing at `{}`", predicted.station)));
+            eprintln!(
+                "{strategy:>10} {:>9}: p95 predicted {:.2} mm / {:.2}°, Monte Carlo {:.2} mm / {:.2}° ({:+.1} %); outside the tolerance: predicted {:.1} %, Monte Carlo {:.1} %; {}",
+                predicted.station,
+                p.position_95,
+                p.angle_95,
+                station.p95_mm,
+                station.p95_deg,
+                position * 100.0,
+                p.outside.unwrap_or(0.0) * 100.0,
+                outside * 100.0,
+                if warned { "W0308" } else { "no warning" }
+            );
+            if position.abs() > 0.10 {
+                failures.push(format!("{strategy} at {}: {:.3} mm against {:.3} mm", predicted.station, p.position_95, station.p95_mm));
+            }
+            // The warning stands where the Monte Carlo's 95th percentile misses the tolerance
+            // (and not where it is clearly within it).
+            let tolerance = predicted.tolerance.position.get();
+            let mc_misses = station.p95_mm > tolerance * 1.1 || predicted.tolerance.angle.is_some_and(|a| station.p95_deg > a.get() * 1.1);
+            let mc_meets = station.p95_mm < tolerance * 0.9 && predicted.tolerance.angle.is_none_or(|a| station.p95_deg < a.get() * 0.9);
+            if (mc_misses && !warned) || (mc_meets && warned) {
+                failures.push(format!("{strategy} at {}: warned {warned}, Monte Carlo p95 {:.3} mm", predicted.station, station.p95_mm));
             }
         }
     }

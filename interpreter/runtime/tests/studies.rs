@@ -3,8 +3,8 @@
 //! studies" quotes these tests; each interval is derived in the comment of the test that uses it.
 
 use labflow_check::loader::DiskFileSystem;
-use labflow_check::plan::Plan;
-use labflow_runtime::dryrun::{monte_carlo, DryRunOptions, MonteCarlo, PickStats};
+use labflow_check::plan::{Plan, Rough};
+use labflow_runtime::dryrun::{dry_run, monte_carlo, DryRunOptions, MonteCarlo, PickStats};
 use std::path::Path;
 
 fn plan_with(path: &str, params: &[(&str, &str)]) -> Plan {
@@ -72,4 +72,118 @@ fn fusing_every_marker_in_view_averages_out_their_placement_errors() {
     // What fusing cannot remove: the press itself, σ 1.73 mm, and the frames' noise.
     let repeatability = stats.repeatability_x_mm.expect("pressed again");
     assert!((1.6..2.0).contains(&repeatability), "{repeatability}");
+}
+
+// --- the CMC study (frobt 2024) ------------------------------------------------------------------
+
+const CMC: &str = "../../protocols/cmc.lab";
+
+/// One cycle of `protocols/cmc.lab` over the three instruments, each turned by up to ±90° from
+/// its drawn pose (uniformly: the study's seven orientations from −90° to +90°, spread evenly),
+/// localized by `strategy`: `runs` replicas.
+fn cmc_rotated(rough: Rough, touch: bool, runs: usize) -> MonteCarlo {
+    let plan = plan_with(CMC, &[("cycles", "1")]);
+    let mut options = DryRunOptions::default();
+    options.sim.disturbance_deg = 90.0;
+    options.exec.strategy = Some((Some(rough), touch));
+    monte_carlo(&plan, &options, runs, 2, &|_| {})
+}
+
+/// The Wilson score interval at 95 % of a share `p` observed in `n` trials: what a study that
+/// reports a rate from 21 trials can be said to have measured.
+fn wilson(p: f64, n: f64) -> (f64, f64) {
+    let z: f64 = 1.96;
+    let centre = (p + z * z / (2.0 * n)) / (1.0 + z * z / n);
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / (1.0 + z * z / n);
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+#[test]
+fn wilson_intervals_of_the_studys_21_trials() {
+    // Closed-form checks: 0 of 21 has the upper bound z²/(n + z²) = 3.8416 / 24.8416.
+    let (low, high) = wilson(0.0, 21.0);
+    assert_eq!(low, 0.0);
+    assert!((high - 3.8416 / 24.8416).abs() < 1e-9, "{high}");
+    // Symmetric about one half.
+    let (low, high) = wilson(0.5, 21.0);
+    assert!((low + high - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn the_cmc_strategies_place_as_the_study_found_at_rotations_of_ninety_degrees() {
+    // The study: 21 trials per strategy at seven orientations. CV (the marker alone) about 69 %,
+    // VL with the handover computed from the docking marker near 0 % (with a handover taught at
+    // the docked pose about 33 %: labflow computes every handover from the instrument's frame,
+    // so that variant is not modelled), CV + touch 95 %. Their Wilson intervals (n = 21):
+    // CV 69 %: 47.6 % to 84.5 %; VL 0 of 21: 0 % to 15.5 %; CV + touch 20 of 21: 77.3 % to
+    // 99.1 %. The twin's rates are over 200 cycles (600 placements each; a plate let go away from every nest counts as failed).
+    let vl = cmc_rotated(Rough::Vl, false, 200);
+    let cv = cmc_rotated(Rough::Cv, false, 200);
+    let cv_touch = cmc_rotated(Rough::Cv, true, 200);
+    let full = cmc_rotated(Rough::VlCv, true, 200);
+    for (name, mc) in [("vl", &vl), ("cv", &cv), ("cv + touch", &cv_touch), ("vl + cv + touch", &full)] {
+        eprintln!("{name:>16}: {:.1} % of {} placements seated ({} let go loose)", mc.placement_rate * 100.0, mc.placements, mc.loose);
+        // Every cycle lets its three plates go, seated or not.
+        assert_eq!(mc.placements + mc.loose, 600, "{name}: {} placements, {} loose", mc.placements, mc.loose);
+    }
+    inside("VL, share of placements seated", vl.placement_rate, wilson(0.0, 21.0));
+    inside("CV, share of placements seated", cv.placement_rate, wilson(0.69, 21.0));
+    // The twin's CV + touch is more optimistic than the study's one failure in 21: no error
+    // source the study reports explains that failure (README, "not met"). It is at least the
+    // interval's lower bound, and the full strategy (docking first) places as well.
+    let (low, _) = wilson(20.0 / 21.0, 21.0);
+    assert!(cv_touch.placement_rate >= low, "CV + touch {:.3} under {low:.3}", cv_touch.placement_rate);
+    assert!(full.placement_rate >= low, "VL + CV + touch {:.3} under {low:.3}", full.placement_rate);
+    // The precision of CV + touch: the study's ±1.2 mm and ±0.42°, read as the 95th
+    // percentile of the handover's error; it gives no interval, and a 95th percentile of 21
+    // trials lies between their 17th and 21st value, so ±30 % is what the study can tell.
+    let p95_mm = cv_touch.stations.values().map(|s| s.p95_mm).fold(0.0, f64::max);
+    let p95_deg = cv_touch.stations.values().map(|s| s.p95_deg).fold(0.0, f64::max);
+    eprintln!("CV + touch: 95 % within {p95_mm:.2} mm and {p95_deg:.2}° (the study ±1.2 mm, ±0.42°)");
+    inside("CV + touch, 95th percentile of the handover's error, mm", p95_mm, (1.2 * 0.7, 1.2 * 1.3));
+}
+
+#[test]
+fn touching_takes_about_twice_as_long_as_docking_alone() {
+    // The study: a localization by marker and touches took about twice as long as one by VL
+    // docking alone. Each localization step's duration in one cycle, by strategy.
+    let plan = plan_with(CMC, &[("cycles", "1")]);
+    let mean_localization = |rough: Rough, touch: bool| {
+        let mut options = DryRunOptions::default();
+        options.exec.strategy = Some((Some(rough), touch));
+        let run = dry_run(&plan, &options);
+        let steps: Vec<f64> = run.run.timeline.iter().filter(|e| e.kind == "localize").map(|e| e.duration).collect();
+        assert_eq!(steps.len(), 3, "{:?}", run.run.timeline);
+        steps.iter().sum::<f64>() / 3.0
+    };
+    let vl = mean_localization(Rough::Vl, false);
+    let cv_touch = mean_localization(Rough::Cv, true);
+    eprintln!("a localization takes {vl:.1} s by VL and {cv_touch:.1} s by CV + touch ({:.2}×)", cv_touch / vl);
+    // "About twice": within a quarter of it.
+    inside("CV + touch over VL, time per localization", cv_touch / vl, (1.75, 2.25));
+}
+
+#[test]
+fn the_five_cycle_stress_test_runs_without_a_failed_placement() {
+    // The study's stress test: five cycles over the three instruments, 15 placements, none
+    // failed, in 1 h 15 min; the three real instruments each took 10 of 10 placements. The
+    // twin, with the protocol's own strategy (`vl + cv + touch`, the study's), at the default
+    // disturbance: at least 95 % of five-cycle runs place every plate (the lower bound of their
+    // Wilson interval over 400 runs), and each instrument seats at least the lower bound of 10
+    // of 10's interval (72.2 %); the duration within a fifth of the published one (a single
+    // run, timed by the standard library's typical action durations).
+    let plan = plan_with(CMC, &[]);
+    let mc = many(&plan, 400);
+    eprintln!(
+        "five cycles: {:.1} % of runs without a failed placement ({:?}); {:.0} s",
+        mc.run_rate * 100.0,
+        mc.run_interval,
+        mc.duration_mean
+    );
+    assert!(mc.run_interval.0 >= 0.95, "{:.3} {:?}", mc.run_rate, mc.run_interval);
+    let (ten_of_ten, _) = wilson(1.0, 10.0);
+    for (name, station) in &mc.stations {
+        inside(&format!("{name}, share seated"), station.rate, (ten_of_ten, 1.0));
+    }
+    inside("five cycles, minutes", mc.duration_mean / 60.0, (75.0 * 0.8, 75.0 * 1.2));
 }

@@ -483,10 +483,11 @@ lab c {
   arm r1: ur5e { mount: pose() in world, gripper: fingers { open: 130 mm }, camera: eye }
   camera eye { }
   storage rack { at: pose(x: 300 mm, y: -200 mm, z: 50 mm) in world }
-  station sealer { at: pose(x: 400 mm) in world, marker: aruco(id: 1, size: 30 mm, dict: "4x4_50"), handover: pose() in inst, tolerance: 10 mm, 5 deg, action receive takes 1 s, action run takes 1 s }
+  station sealer { at: pose(x: 400 mm) in world, marker: aruco(id: 1, size: 30 mm, dict: "4x4_50"), handover: pose() in inst, tolerance: 10 mm, 5 deg, capture: 12 mm, 6 deg, action receive takes 1 s, action run takes 1 s }
 }
 "#;
-    // (The tolerance is wide enough for a marker's pose alone, so that no W0308 joins the errors.)
+    // (The tolerance is wide enough for a marker's pose alone, and the nest captures it, so that
+    // no W0308 or W0115 joins the errors.)
     let body = |steps: &str| {
         format!("{cell}protocol p() {{\n  repeat 1 {{\n    localize sealer using cv with r1\n{steps}  }} recover {{ log \"x\" }}\n}}")
     };

@@ -35,6 +35,9 @@ pub enum Rough {
     Vl,
     /// The station's marker seen by the localizing arm's camera.
     Cv,
+    /// Docking first, then the marker seen by the camera: the base is where docking leaves it,
+    /// and the marker measures the station from there (`vl + cv`).
+    VlCv,
 }
 
 /// An arm's part in a placement.
@@ -150,7 +153,7 @@ pub fn predict_placement(
     seed: u64,
 ) -> Result<Prediction, GeometryError> {
     validate(placing, errors, samples)?;
-    let needs_arm = placing.rough == Rough::Cv || placing.touch.is_some();
+    let needs_arm = placing.rough != Rough::Vl || placing.touch.is_some();
     // `vl` alone measures nothing through an arm, whichever the statement names.
     let localizer = match (&placing.localizer, needs_arm) {
         (Some(arm), true) => Some(arm),
@@ -180,7 +183,7 @@ pub fn predict_placement(
         // The truth of this draw.
         let disturbance = twin::planar(&mut rng, errors.disturbance_mm, errors.disturbance_deg);
         let docking = match placing.rough {
-            Rough::Vl => twin::planar(&mut rng, errors.docking_mm, errors.docking_deg),
+            Rough::Vl | Rough::VlCv => twin::planar(&mut rng, errors.docking_mm, errors.docking_deg),
             Rough::Cv => Isometry3::identity(),
         };
         let world_from_inst = docking.inverse() * a * disturbance;
@@ -199,7 +202,7 @@ pub fn predict_placement(
         let believed = Translation3::from(-mount_l);
         let rough_marker = match placing.rough {
             Rough::Vl => a * im,
-            Rough::Cv => believed * world_from_inst * im * twin::jitter(&mut rng, errors.marker_mm, errors.marker_deg),
+            Rough::Cv | Rough::VlCv => believed * world_from_inst * im * twin::jitter(&mut rng, errors.marker_mm, errors.marker_deg),
         };
         let estimate = match &placing.touch {
             None => rough_marker * im.inverse(),
@@ -273,7 +276,7 @@ pub fn predict_placement(
                     add(&mut angle_moments, source, share * localization_angle.powi(2));
                 }
             }
-            (None, Rough::Cv) => {
+            (None, Rough::Cv | Rough::VlCv) => {
                 add(&mut position_moments, Source::Marker, localization.norm_squared());
                 add(&mut angle_moments, Source::Marker, localization_angle.powi(2));
             }

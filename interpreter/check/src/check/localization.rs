@@ -54,7 +54,7 @@ impl Checker<'_> {
                 "vl" | "cv" | "touch" => parts.push(&part.name),
                 other => {
                     let mut d = Diagnostic::error("E0101", format!("unknown localization strategy `{other}`"), part.span, "not a strategy")
-                        .with_hint("the strategies are `vl`, `cv`, `touch`, `cv + touch` and `vl + touch`");
+                        .with_hint("the strategies are `vl`, `cv`, `cv + touch`, `vl + touch`, `vl + cv` and `vl + cv + touch`");
                     if let Some(near) = did_you_mean(other, ["vl", "cv", "touch"]) {
                         d = d.with_hint(format!("did you mean `{near}`?"));
                     }
@@ -70,9 +70,6 @@ impl Checker<'_> {
         let name = station_model.name.clone();
         let strategy_span = strategy.first().map(|f| f.span.to(strategy[strategy.len() - 1].span)).unwrap_or(span);
         let has = |p: &str| parts.contains(&p);
-        if has("vl") && has("cv") {
-            self.error("E0305", "choose one rough localization: `vl` or `cv`, not both", strategy_span, "two rough poses");
-        }
         if has("touch") && !has("vl") && !has("cv") {
             self.diagnostics.push(
                 Diagnostic::error(
@@ -81,7 +78,7 @@ impl Checker<'_> {
                     strategy_span,
                     "no rough pose",
                 )
-                .with_hint("write `cv + touch` or `vl + touch`"),
+                .with_hint("write `cv + touch`, `vl + touch` or `vl + cv + touch`"),
             );
         }
         let mut needs_arm = false;
@@ -206,9 +203,14 @@ impl Checker<'_> {
         // How it was localized, for the prediction of the placements that follow: only a
         // strategy the checker accepts (one rough pose, touches after it, an arm where one is
         // used) can be predicted.
-        let valid = parts.len() == strategy.len() && has("vl") != has("cv") && (!needs_arm || arm_index.is_some());
+        let valid = parts.len() == strategy.len() && (has("vl") || has("cv")) && (!needs_arm || arm_index.is_some());
         let way = valid.then(|| {
-            let rough = if has("vl") { labflow_cell::geometry::Rough::Vl } else { labflow_cell::geometry::Rough::Cv };
+            use labflow_cell::geometry::Rough;
+            let rough = match (has("vl"), has("cv")) {
+                (true, true) => Rough::VlCv,
+                (true, false) => Rough::Vl,
+                _ => Rough::Cv,
+            };
             self.way(prediction::Way { rough, touch: has("touch"), arm: arm_index, span: strategy_span })
         });
         if let Some(a) = arm_index {

@@ -38,6 +38,8 @@ impl Way {
             (Rough::Cv, false) => "cv",
             (Rough::Vl, true) => "vl + touch",
             (Rough::Cv, true) => "cv + touch",
+            (Rough::VlCv, false) => "vl + cv",
+            (Rough::VlCv, true) => "vl + cv + touch",
         }
     }
 }
@@ -129,7 +131,7 @@ impl Checker<'_> {
                 .unwrap_or_else(nalgebra::UnitQuaternion::identity);
             ArmErrors { world_from_base, sigma: errors.arm_sigma(declared), level_tool: declared.dof == Some(4) }
         };
-        let uses_arm = way.rough == Rough::Cv || way.touch;
+        let uses_arm = way.rough != Rough::Vl || way.touch;
         let localizer = match (way.arm, uses_arm) {
             (Some(arm), true) => Some(arm),
             (None, true) => return None,
@@ -152,7 +154,7 @@ impl Checker<'_> {
             // to dock on (reported).
             (None, Rough::Vl) => return None,
             // The camera and the probe measure the station where it is.
-            (None, Rough::Cv) => nalgebra::Isometry3::identity(),
+            (None, Rough::Cv | Rough::VlCv) => nalgebra::Isometry3::identity(),
         };
         Some(Placing {
             rough: way.rough,
@@ -235,7 +237,7 @@ impl Checker<'_> {
                 format!("`{localizer}`'s repeatability at the touches (σ {} mm)", fmt3(sigma))
             }
             Source::Marker => {
-                format!("the marker pose from `{localizer}`'s camera (±{} mm, ±{} deg)", fmt(errors.marker_mm), fmt(errors.marker_deg))
+                format!("the marker pose from `{localizer}`'s camera (σ {} mm, σ {} deg)", fmt(errors.marker_mm), fmt(errors.marker_deg))
             }
             Source::Docking => format!("the base's docking error (±{} mm, ±{} deg)", fmt(errors.docking_mm), fmt(errors.docking_deg)),
             Source::Disturbance => format!(

@@ -1,5 +1,5 @@
-//! Localization: a rough pose from docking (`vl`) or the station's marker seen by the arm's camera
-//! (`cv`), then, with `touch`, the probe's touches on the instrument and the least-squares fit of
+//! Localization: a rough pose from docking (`vl`), the station's marker seen by the arm's camera
+//! (`cv`), or docking and then the marker (`vl + cv`), then, with `touch`, the probe's touches on the instrument and the least-squares fit of
 //! the fine pose.
 
 use super::{touch_layout, trace};
@@ -22,23 +22,23 @@ impl Executor<'_> {
         let layout = touch_layout(&model);
         let inst_from_marker = layout.as_ref().map(|l| l.marker_from_inst().inverse()).unwrap_or_else(Isometry3::identity);
         let nominal = model.at.as_ref().map(|a| a.isometry());
-        let world_from_marker = match rough {
-            Some(Rough::Vl) => {
-                let base = lab.bases.first().ok_or_else(|| ExecError::Type("`vl` localization needs a mobile base".to_string()))?;
-                let marker = model.vl_marker.ok_or_else(|| ExecError::Type(format!("station `{station}` has no VL marker")))?;
-                self.devices.base(&base.name)?.dock(marker).await?;
-                // Docking moves the base: what was localized from where it stood no longer holds.
-                for l in self.state().localized.values_mut() {
-                    l.fresh = false;
-                }
-                let at = nominal.ok_or_else(|| ExecError::Type(format!("station `{station}` has no nominal pose")))?;
-                at * inst_from_marker
+        let Some(rough) = rough else { return Err(ExecError::Type("touching needs a rough pose first".to_string())) };
+        if rough.docks() {
+            let base = lab.bases.first().ok_or_else(|| ExecError::Type("`vl` localization needs a mobile base".to_string()))?;
+            let marker = model.vl_marker.ok_or_else(|| ExecError::Type(format!("station `{station}` has no VL marker")))?;
+            self.devices.base(&base.name)?.dock(marker).await?;
+            // Docking moves the base: what was localized from where it stood no longer holds.
+            for l in self.state().localized.values_mut() {
+                l.fresh = false;
             }
-            Some(Rough::Cv) => {
-                let arm = arm.ok_or_else(|| ExecError::Type("`cv` localization needs an arm with a camera".to_string()))?;
-                self.see_marker(station, &model, arm, nominal.map(|n| n * inst_from_marker)).await?
-            }
-            None => return Err(ExecError::Type("touching needs a rough pose first".to_string())),
+        }
+        let world_from_marker = if rough.sees() {
+            // After docking, the camera looks where the docked base puts the station's marker.
+            let arm = arm.ok_or_else(|| ExecError::Type("`cv` localization needs an arm with a camera".to_string()))?;
+            self.see_marker(station, &model, arm, nominal.map(|n| n * inst_from_marker)).await?
+        } else {
+            let at = nominal.ok_or_else(|| ExecError::Type(format!("station `{station}` has no nominal pose")))?;
+            at * inst_from_marker
         };
         let (world_from_inst, world_from_marker) = if touch {
             let arm = arm.ok_or_else(|| ExecError::Type("`touch` localization needs an arm with a probe".to_string()))?;

@@ -117,7 +117,7 @@ fn old_claims(steps: &mut [Step], lab: &Lab) {
                     claims.insert(Resource::Arm(arm.clone()));
                     claims.extend(lab.arm(arm).and_then(|a| a.camera.clone()).map(Resource::Camera));
                 }
-                if *rough == Some(Rough::Vl) {
+                if rough.is_some_and(Rough::docks) {
                     claims.extend(lab.bases.first().map(|b| Resource::Base(b.name.clone())));
                 }
             }
