@@ -398,8 +398,8 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
         let parts: Vec<Option<f64>> = d.split(',').map(|x| x.trim().parse::<f64>().ok().filter(|v| v.is_finite() && *v >= 0.0)).collect();
         match parts.as_slice() {
             [Some(mm), Some(deg)] if *mm <= 1000.0 && *deg <= 180.0 => {
-                options.sim.disturbance_mm = *mm;
-                options.sim.disturbance_deg = *deg;
+                options.sim.errors.disturbance_mm = *mm;
+                options.sim.errors.disturbance_deg = *deg;
             }
             _ => {
                 errln!("error: --disturbance takes MM,DEG with at most 1000 mm and 180 deg, e.g. 10,90");
@@ -412,7 +412,7 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
             errln!("error: --touch-noise takes a standard deviation of 0 to 100 mm, not {sigma}");
             return EXIT_USAGE;
         }
-        options.sim.touch_sigma_mm = Some(sigma);
+        options.sim.errors.touch_sigma_mm = Some(sigma);
     }
     if let Some(strategy) = &request.strategy {
         options.exec.strategy = Some(match strategy.replace(' ', "").as_str() {

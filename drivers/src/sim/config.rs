@@ -52,32 +52,14 @@ pub const TOUCH_CONTACT_S: f64 = 3.5;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SimConfig {
     pub seed: u64,
-    /// How far each instrument stands from its nominal pose: uniform in ±`disturbance_mm` along x
-    /// and y, and ±`disturbance_deg` about z. Drawn once per run.
-    pub disturbance_mm: f64,
-    pub disturbance_deg: f64,
-    /// The base's error on arrival at a waypoint (SLAM navigation): ±mm in x and y, ±deg in heading.
-    pub waypoint_mm: f64,
-    pub waypoint_deg: f64,
-    /// The base's error after docking on a VL marker.
-    pub docking_mm: f64,
-    pub docking_deg: f64,
-    /// The error of a marker pose from the camera: σ mm per axis, σ deg per axis (normal).
-    pub marker_mm: f64,
-    pub marker_deg: f64,
-    /// Standard deviation of a touch contact, mm; `None` uses each probe's declared `noise` (the
-    /// figure the checker's W0308 prediction uses too).
-    pub touch_sigma_mm: Option<f64>,
+    /// The cell's errors: the instruments' disturbance, the base's at a waypoint and a dock, the
+    /// marker's, the touch contacts', the arms' repeatability and mounts (each documented in
+    /// `labflow_cell::twin`). Flattened: a configuration names them beside the rest.
+    #[serde(flatten)]
+    pub errors: ErrorModel,
     /// The share of touch contacts that stop short of the face by a gross error
     /// ([`TOUCH_OUTLIERS`], by [`TOUCH_OUTLIER_MM`]).
     pub touch_outliers: f64,
-    /// Standard deviation of where an arm ends a move (and of where it reads a touch), mm, for
-    /// every arm; `None` uses each arm's declared repeatability as σ (`twin::ErrorModel::arm_sigma`),
-    /// or `twin::DEFAULT_ARM_SIGMA` for an arm without one.
-    pub arm_sigma_mm: Option<f64>,
-    /// How far each arm's true mount is from its declared one: ±mm per axis (the cell's
-    /// calibration). Two arms working together see the difference of theirs.
-    pub mount_mm: f64,
     /// Standard deviation of a QR corner, pixels.
     pub qr_pixel_sigma: f64,
     /// The hand-held scanner: standard deviation of one frame's marker-based pose, mm, and the
@@ -123,21 +105,10 @@ pub struct SimConfig {
 
 impl Default for SimConfig {
     fn default() -> SimConfig {
-        let errors = ErrorModel::DEFAULT;
         SimConfig {
             seed: 1,
-            disturbance_mm: errors.disturbance_mm,
-            disturbance_deg: errors.disturbance_deg,
-            waypoint_mm: errors.waypoint_mm,
-            waypoint_deg: errors.waypoint_deg,
-            docking_mm: errors.docking_mm,
-            docking_deg: errors.docking_deg,
-            marker_mm: errors.marker_mm,
-            marker_deg: errors.marker_deg,
-            touch_sigma_mm: errors.touch_sigma_mm,
+            errors: ErrorModel::DEFAULT,
             touch_outliers: TOUCH_OUTLIERS,
-            arm_sigma_mm: errors.arm_sigma_mm,
-            mount_mm: errors.mount_mm,
             qr_pixel_sigma: 0.5,
             scanner_sigma_mm: 1.8,
             scanner_outliers: 0.05,
@@ -162,21 +133,10 @@ impl SimConfig {
     /// protocol or the lab is wrong (or a device cannot do what it was asked: a marker out of the
     /// camera's view, a probe that meets nothing).
     pub fn exact(seed: u64) -> SimConfig {
-        let errors = ErrorModel::EXACT;
         SimConfig {
             seed,
-            disturbance_mm: errors.disturbance_mm,
-            disturbance_deg: errors.disturbance_deg,
-            waypoint_mm: errors.waypoint_mm,
-            waypoint_deg: errors.waypoint_deg,
-            docking_mm: errors.docking_mm,
-            docking_deg: errors.docking_deg,
-            marker_mm: errors.marker_mm,
-            marker_deg: errors.marker_deg,
-            touch_sigma_mm: errors.touch_sigma_mm,
+            errors: ErrorModel::EXACT,
             touch_outliers: 0.0,
-            arm_sigma_mm: errors.arm_sigma_mm,
-            mount_mm: errors.mount_mm,
             qr_pixel_sigma: 0.0,
             scanner_sigma_mm: 0.0,
             scanner_outliers: 0.0,
@@ -186,24 +146,6 @@ impl SimConfig {
             homography_fits: BTreeMap::new(),
             faults: Vec::new(),
             ..SimConfig::default()
-        }
-    }
-
-    /// The cell's errors this simulation draws from, as the error model the checker predicts
-    /// with.
-    pub fn errors(&self) -> ErrorModel {
-        ErrorModel {
-            disturbance_mm: self.disturbance_mm,
-            disturbance_deg: self.disturbance_deg,
-            waypoint_mm: self.waypoint_mm,
-            waypoint_deg: self.waypoint_deg,
-            docking_mm: self.docking_mm,
-            docking_deg: self.docking_deg,
-            marker_mm: self.marker_mm,
-            marker_deg: self.marker_deg,
-            touch_sigma_mm: self.touch_sigma_mm,
-            arm_sigma_mm: self.arm_sigma_mm,
-            mount_mm: self.mount_mm,
         }
     }
 }

@@ -382,7 +382,7 @@ impl TouchProbe for SimProbe {
             let contact_s = Seconds::new(world.config.touch_contact_s.max(0.0));
             let (result, seconds, tip) = match best {
                 Some((s, contact)) if !world.fault(FaultKind::NoContact) => {
-                    let sigma = world.config.touch_sigma_mm.unwrap_or(self.noise.get());
+                    let sigma = world.config.errors.touch_sigma_mm.unwrap_or(self.noise.get());
                     // The contact is read from the arm's pose where the probe stopped, and where
                     // the arm truly is differs from that by its repeatability.
                     let arm_sigma = world.arm_sigma(&self.arm);
@@ -462,7 +462,7 @@ impl Vision for SimVision {
                 let t = world.normal_vector(sigma * scale);
                 Isometry3::from_parts(Translation3::from(t), UnitQuaternion::identity())
             } else {
-                let (mm, deg) = (world.config.marker_mm, world.config.marker_deg);
+                let (mm, deg) = (world.config.errors.marker_mm, world.config.errors.marker_deg);
                 world.jitter(mm, deg)
             };
             detections.push(MarkerDetection { id, camera_from_marker: camera_from_marker * noise, reprojection_error: Pixels::new(0.3) });

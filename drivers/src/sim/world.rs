@@ -215,7 +215,7 @@ impl World {
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         let mut disturbance = HashMap::new();
         for station in &lab.stations {
-            let pose = twin::planar(&mut rng, config.disturbance_mm, config.disturbance_deg);
+            let pose = twin::planar(&mut rng, config.errors.disturbance_mm, config.errors.disturbance_deg);
             disturbance.insert(station.name.clone(), pose);
         }
         let mut landmarks = HashMap::new();
@@ -227,7 +227,7 @@ impl World {
         }
         let mut mounts = HashMap::new();
         for arm in &lab.arms {
-            mounts.insert(arm.name.clone(), twin::mount_error(&mut rng, config.mount_mm));
+            mounts.insert(arm.name.clone(), twin::mount_error(&mut rng, config.errors.mount_mm));
         }
         let mut arms = HashMap::new();
         for arm in &lab.arms {
@@ -376,21 +376,21 @@ impl World {
     /// arm's declared repeatability (`twin::ErrorModel::arm_sigma`).
     pub fn arm_sigma(&self, arm: &str) -> f64 {
         match self.lab.arm(arm) {
-            Some(model) => self.config.errors().arm_sigma(model),
-            None => self.config.arm_sigma_mm.unwrap_or(twin::DEFAULT_ARM_SIGMA.get()),
+            Some(model) => self.config.errors.arm_sigma(model),
+            None => self.config.errors.arm_sigma_mm.unwrap_or(twin::DEFAULT_ARM_SIGMA.get()),
         }
     }
 
     /// The base arrives at a station's dock by navigation.
     pub fn arrive(&mut self, station: Option<String>) {
         self.base_at = station;
-        let (mm, deg) = (self.config.waypoint_mm, self.config.waypoint_deg);
+        let (mm, deg) = (self.config.errors.waypoint_mm, self.config.errors.waypoint_deg);
         self.base_error = twin::planar(&mut self.rng, mm, deg);
     }
 
     /// The base docks on its station's VL marker.
     pub fn dock(&mut self) {
-        let (mm, deg) = (self.config.docking_mm, self.config.docking_deg);
+        let (mm, deg) = (self.config.errors.docking_mm, self.config.errors.docking_deg);
         self.base_error = twin::planar(&mut self.rng, mm, deg);
     }
 

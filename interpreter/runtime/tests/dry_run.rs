@@ -162,7 +162,7 @@ fn the_simulated_probe_has_the_noise_its_declaration_gives() {
     assert_ne!(noisy, source);
     let mean = |plan: &Plan, touch: Option<f64>| {
         let mut options = DryRunOptions::default();
-        options.sim.touch_sigma_mm = touch;
+        options.sim.errors.touch_sigma_mm = touch;
         let mc = monte_carlo(plan, &options, 20, 2, &|_| {});
         mc.stations.values().map(|s| s.mean_mm * s.placements as f64).sum::<f64>() / mc.placements.max(1) as f64
     };
@@ -228,7 +228,7 @@ fn localization_strategies_rank_as_published() {
     let plan = plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/cmc.lab"));
     let rate = |rough: Rough, touch: bool| {
         let mut options = DryRunOptions::default();
-        options.sim.disturbance_deg = 90.0;
+        options.sim.errors.disturbance_deg = 90.0;
         options.exec.strategy = Some((Some(rough), touch));
         monte_carlo(&plan, &options, 40, 2, &|_| {})
     };

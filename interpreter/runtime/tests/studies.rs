@@ -84,7 +84,7 @@ const CMC: &str = "../../protocols/cmc.lab";
 fn cmc_rotated(rough: Rough, touch: bool, runs: usize) -> MonteCarlo {
     let plan = plan_with(CMC, &[("cycles", "1")]);
     let mut options = DryRunOptions::default();
-    options.sim.disturbance_deg = 90.0;
+    options.sim.errors.disturbance_deg = 90.0;
     options.exec.strategy = Some((Some(rough), touch));
     monte_carlo(&plan, &options, runs, 2, &|_| {})
 }
