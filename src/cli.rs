@@ -88,7 +88,7 @@ enum Command {
         /// bound of the success rate's Wilson interval): a fraction or a percentage, `0.95` or `95%`.
         #[arg(long, value_name = "RATE")]
         require: Option<String>,
-        /// Localize every station this way instead of as the protocol says: vl, cv, cv+touch, vl+touch.
+        /// Localize every station this way instead of as the protocol says: vl, cv, cv+touch, vl+touch, vl+cv, vl+cv+touch.
         #[arg(long)]
         strategy: Option<String>,
         /// Inject a fault: KIND@p=P, KIND@step=N or KIND@n=N (kinds: marker-not-seen, no-contact,

@@ -89,7 +89,12 @@ pub fn render_run(result: &DryRun, timeline: bool) -> String {
     }
     for (zone, left) in &result.world.left_on_zones {
         if *left > 0 {
-            let _ = writeln!(out, "left on `{zone}`: {left}");
+            let unseen = if result.run.seen_empty.contains(zone) {
+                ", though its last scan saw none (outside the camera's view, or not detected)"
+            } else {
+                ""
+            };
+            let _ = writeln!(out, "left on `{zone}`: {left}{unseen}");
         }
     }
     if result.run.retries > 0 || result.run.recovered > 0 {

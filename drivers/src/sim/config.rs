@@ -96,6 +96,11 @@ pub struct SimConfig {
     pub docking_s: f64,
     /// Labelled parts on each zone at the start.
     pub qr_items: usize,
+    /// The share of stickers in view that a scan does not read, each scan drawn afresh (glare, a
+    /// crease, a label half under another part). No study gives a figure: 0 by default, so that
+    /// a dry-run can show what a protocol does when a scan misses parts.
+    #[serde(default)]
+    pub qr_miss: f64,
     /// The share of those whose label no bin names (they belong in a bin named "reject").
     pub qr_unknown: f64,
     /// Where the person puts the scanner: this many targets, visited in turn.
@@ -121,6 +126,7 @@ impl Default for SimConfig {
             docking_s: 15.0,
             qr_items: 22,
             qr_unknown: 0.1,
+            qr_miss: 0.0,
             scanner_targets: 24,
             faults: Vec::new(),
         }

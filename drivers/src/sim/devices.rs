@@ -493,6 +493,10 @@ impl Vision for SimVision {
             if !(0.0..IMAGE_WIDTH).contains(&centre.x) || !(0.0..IMAGE_HEIGHT).contains(&centre.y) {
                 continue;
             }
+            let miss = world.config.qr_miss;
+            if miss > 0.0 && world.chance(miss) {
+                continue;
+            }
             let (s, c) = part.angle.get().to_radians().sin_cos();
             let mut corners = [Point2::origin(); 4];
             for (i, (dx, dy)) in [(-half, -half), (half, -half), (half, half), (-half, half)].iter().enumerate() {

@@ -88,6 +88,10 @@ pub enum Problem {
     PickMissed,
     /// A part went into another bin than its label's, or was dropped away from every bin.
     WrongBin,
+    /// A zone's last scan saw nothing (`ZONE.empty` was true) while parts were still on it:
+    /// outside the camera's view, or not detected. A loop `until ZONE.empty` ended with the work
+    /// not done.
+    PartsUnseen,
     /// A failure happened and a `recover` block handled it.
     Recovered,
 }
@@ -102,6 +106,7 @@ impl Problem {
             Problem::PlateLoose => "plates let go over no nest or storage",
             Problem::PickMissed => "picks that missed",
             Problem::WrongBin => "parts in the wrong bin or dropped",
+            Problem::PartsUnseen => "zones taken for empty with parts still on them",
             Problem::Recovered => "failures that recover blocks handled",
         }
     }
@@ -143,6 +148,10 @@ fn problems(run: &RunReport, world: &SimReport) -> Vec<Problem> {
     }
     if world.sorted.iter().any(|s| !s.correct) {
         out.push(Problem::WrongBin);
+    }
+    let left = |zone: &String| world.left_on_zones.iter().any(|(z, n)| z == zone && *n > 0);
+    if run.seen_empty.iter().any(left) {
+        out.push(Problem::PartsUnseen);
     }
     if run.recovered > 0 {
         out.push(Problem::Recovered);

@@ -131,6 +131,30 @@ fn the_qr_protocol_sorts_every_part_into_its_bin() {
 }
 
 #[test]
+fn a_loop_until_the_table_is_empty_that_ends_with_parts_unseen_does_not_succeed() {
+    // `repeat until table.empty` ends when a scan reads nothing. When the camera misses every
+    // sticker, the first scan ends it with all 22 parts on the table: the run did not do its
+    // work, and says so.
+    let plan = plan_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../protocols/qr_sort.lab"));
+    let blind = run(&plan, SimConfig { qr_miss: 1.0, ..SimConfig::default() });
+    assert!(blind.run.failure.is_none());
+    assert_eq!(blind.world.left_on_zones, vec![("table".to_string(), 22)]);
+    assert_eq!(blind.run.seen_empty, ["table"]);
+    assert_eq!(blind.problems, [Problem::PartsUnseen]);
+    assert!(!blind.success && blind.failed());
+    // A scan that misses some stickers: later scans read what earlier ones missed, and only a run
+    // whose last scan missed what was left reports it.
+    let mut unseen = 0;
+    for seed in 1..=12 {
+        let result = run(&plan, SimConfig { seed, qr_miss: 0.5, ..SimConfig::default() });
+        let left = result.world.left_on_zones.iter().map(|(_, n)| n).sum::<usize>();
+        assert_eq!(result.problems.contains(&Problem::PartsUnseen), left > 0, "seed {seed}: {:?}", result.problems);
+        unseen += usize::from(left > 0);
+    }
+    eprintln!("{unseen} of 12 runs ended with parts unseen at a miss rate of one in two");
+}
+
+#[test]
 fn a_plate_let_go_high_above_its_nest_is_dropped_there_not_placed() {
     // 250 mm above the handover: the plate falls onto the nest (its walls stand 10 mm at most),
     // so each release is judged at the station below it, dropped high, and the run cannot

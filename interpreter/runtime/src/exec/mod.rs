@@ -139,6 +139,8 @@ pub struct RunReport {
     pub stop_failures: Vec<String>,
     /// For each arm, the largest share of its reach a move used.
     pub reach_used: std::collections::BTreeMap<String, f64>,
+    /// The zones whose last scan saw nothing: what `ZONE.empty` said at the end of the run.
+    pub seen_empty: Vec<String>,
     /// What each step touched, when [`ExecOptions::trace`] asked for it.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub trace: Vec<TraceEntry>,
@@ -273,6 +275,11 @@ impl<'a> Executor<'a> {
             failure: result.err().map(|f| *f),
             stop_failures,
             reach_used: state.reach_used,
+            seen_empty: {
+                let mut zones: Vec<String> = state.zone_empty.iter().filter(|(_, empty)| **empty).map(|(z, _)| z.clone()).collect();
+                zones.sort();
+                zones
+            },
             trace: self.trace.map(|t| t.entries()).unwrap_or_default(),
         }
     }
