@@ -309,7 +309,12 @@ impl Server {
         {
             doc.last_good = doc.analysis.take();
         }
-        doc.analysis = Some(checked);
+        // The previous analysis is a whole program's tree and tables: freeing it takes a few
+        // milliseconds that the diagnostics need not wait for.
+        if let Some(previous) = doc.analysis.replace(checked) {
+            // (Were no thread to be had, the closure, and the analysis with it, is dropped here.)
+            let _ = std::thread::Builder::new().name("drop-analysis".into()).spawn(move || drop(previous));
+        }
         Some(Notification::new(
             notifications::PublishDiagnostics::METHOD.to_string(),
             PublishDiagnosticsParams { uri: doc.uri.clone(), diagnostics, version: None },

@@ -509,6 +509,15 @@ protocol p() {
     let checked = labflow_check::check("test.lab", far, None, &NoFiles);
     let e0501: Vec<&str> = checked.diagnostics.iter().filter(|d| d.code == "E0501").map(|d| d.message.as_str()).collect();
     assert_eq!(e0501, vec!["the camera's view of `far`'s marker, 300 mm above it, is 860.2 mm from `r1`'s base; `ur5e` reaches 850 mm"]);
+    // Localized twice, it is refused twice, each time where it is written (the checker works the
+    // moves out once and reports them at every `localize` alike).
+    let twice = far.replace("  localize far using cv with r1\n", "  localize far using cv with r1\n  localize far using cv with r1\n");
+    assert_ne!(twice, far);
+    let checked = labflow_check::check("test.lab", &twice, None, &NoFiles);
+    let lines: Vec<usize> =
+        checked.diagnostics.iter().filter(|d| d.code == "E0501").map(|d| twice[..d.primary.span.start as usize].lines().count()).collect();
+    let written: Vec<usize> = twice.lines().enumerate().filter(|(_, l)| l.contains("localize far")).map(|(i, _)| i + 1).collect();
+    assert_eq!(lines, written);
     // 100 mm nearer, (600, 0, 500) is 781 mm away: clean, and it runs.
     sound(&far.replace("x: 700 mm", "x: 600 mm"));
 }

@@ -231,7 +231,29 @@ impl Checker<'_> {
     /// `view_distance` above the station's nominal pose (a target known exactly before the run);
     /// with `touch`, the probe starts `probe_approach` outside each touch point and may travel
     /// three times that, from the rough pose (which is the nominal pose only nominally).
+    ///
+    /// The moves depend on the lab alone: they are checked once per station, arm and strategy,
+    /// and what that found is reported again, at its own span, at every later `localize` alike.
     pub(super) fn localization_moves(&mut self, station: usize, arm: usize, cv: bool, touch: bool, span: Span) {
+        let key = (station, arm, cv, touch);
+        if let Some(found) = self.localization_moves.get(&key) {
+            let again = found.iter().map(|d| {
+                let mut d = d.clone();
+                d.primary.span = span;
+                d
+            });
+            self.diagnostics.extend(again.collect::<Vec<_>>());
+            return;
+        }
+        let before = self.diagnostics.len();
+        self.check_localization_moves(station, arm, cv, touch, span);
+        // Each says where it is by its primary span alone (no other labels).
+        let found = self.diagnostics[before..].to_vec();
+        debug_assert!(found.iter().all(|d| d.labels.is_empty() && d.primary.span == span));
+        self.localization_moves.insert(key, found);
+    }
+
+    fn check_localization_moves(&mut self, station: usize, arm: usize, cv: bool, touch: bool, span: Span) {
         let name = self.lab.stations[station].name.clone();
         let marker = Frame::Marker(name.clone());
         let Some(world_from_marker) = frames::placement(self.lab, &marker).map(|p| p.world_from_frame) else { return };

@@ -203,6 +203,10 @@ pub struct Checker<'a> {
     /// Iterations of the `repeat` loops with known counts around the statement being checked,
     /// multiplied: how often it runs at the least.
     repetitions: u128,
+    /// What the limiter said of each localization's moves, by station, arm, camera and touch:
+    /// they depend on the lab alone, so a protocol that localizes a station many times checks
+    /// them once and reports them at each `localize` (see `localization_moves`).
+    localization_moves: HashMap<(usize, usize, bool, bool), Vec<Diagnostic>>,
 }
 
 impl<'a> Checker<'a> {
@@ -225,6 +229,7 @@ impl<'a> Checker<'a> {
             items: Vec::new(),
             docks: docks(lab),
             repetitions: 1,
+            localization_moves: HashMap::new(),
         }
     }
 
