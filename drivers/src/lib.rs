@@ -11,7 +11,7 @@ pub mod limiter;
 pub mod sim;
 pub mod traits;
 
-pub use labflow_cell::{geometry, model, pose, twin, units};
+pub use labflow_cell::{geometry, kinematics, model, pose, twin, units};
 
 pub use devices::Devices;
 pub use error::{DeviceFailure, DriverError, LimitViolation};

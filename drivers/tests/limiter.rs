@@ -62,6 +62,7 @@ fn limits() -> Limits {
         max_probe_travel: Mm::new(50.0),
         max_force: Newtons::new(20.0),
         level_tool: false,
+        joints: None,
     }
 }
 

@@ -7,7 +7,8 @@ use crate::units::{Degrees, Millimetres, MillimetresPerSecond, Newtons};
 use crate::Pose;
 use nalgebra::{Point3, Vector3};
 
-/// An arm's limits: a spherical shell around its base origin, a top speed, the longest probe move,
+/// An arm's limits: a spherical shell around its base origin (and within it, for an arm whose
+/// joints are modelled, what its joints reach), a top speed, the longest probe move,
 /// the largest contact force, and whether the tool can tilt at all.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Limits {
@@ -20,6 +21,9 @@ pub struct Limits {
     pub max_force: Newtons,
     /// A 4-axis arm keeps its tool level: its targets may turn about the base's z axis only.
     pub level_tool: bool,
+    /// The joints of an arm whose kinematics labflow models (`kinematics` in its model): inside
+    /// the shell, only what joint angles within their ranges reach.
+    pub joints: Option<crate::kinematics::LevelArm>,
 }
 
 /// Speed used when neither the cell nor the model gives a limit: a cautious collaborative speed.
@@ -43,6 +47,7 @@ impl Limits {
             max_probe_travel: MAX_PROBE_TRAVEL,
             max_force: arm.max_force,
             level_tool: arm.dof == Some(4),
+            joints: arm.joints().and_then(|j| j.geometry()),
         }
     }
 
@@ -57,6 +62,14 @@ impl Limits {
         }
         if distance < self.min_reach {
             return Err(LimitViolation::TooClose { arm: self.arm.clone(), distance, min_reach: self.min_reach });
+        }
+        // The tool's heading does not matter: the flange turns a full turn either way.
+        if let Some(joints) = &self.joints {
+            let p = position.coords;
+            if joints.inverse([p.x, p.y, p.z], 0.0, 0.0).is_none() {
+                let at = p.map(Millimetres::new);
+                return Err(LimitViolation::OutsideJoints { arm: self.arm.clone(), at: [at.x, at.y, at.z] });
+            }
         }
         Ok(())
     }
@@ -108,6 +121,8 @@ pub enum LimitViolation {
     BadForce { arm: String, force: Newtons, limit: Newtons },
     #[error("`{arm}` keeps its tool level (a 4-axis arm), but the target tilts it by {tilt:.1}")]
     Tilted { arm: String, tilt: Degrees },
+    #[error("`{arm}`: no joint angles within their ranges reach ({:.1}, {:.1}, {:.1}) in its base", at[0].get(), at[1].get(), at[2].get())]
+    OutsideJoints { arm: String, at: [Millimetres; 3] },
 }
 
 /// The tilt a localization may leave in a 4-axis arm's target, which the executor levels: a

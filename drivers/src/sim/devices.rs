@@ -83,6 +83,25 @@ impl Arm for SimArm {
                     return Err(DriverError::Unsupported { device: self.name.clone(), what: format!("a target tilted by {tilt:.1}") });
                 }
             }
+            // An arm whose joints are modelled moves joint by joint (Dobot's `MovJ`), and its
+            // controller refuses a target no joint angles reach (the checker reports those it
+            // knows before the run, E0504): the move is never made.
+            let joints = world.lab.arm(&self.name).and_then(|a| a.joints().and_then(|j| j.geometry().map(|g| (j, g, a.max_speed))));
+            let to = match &joints {
+                Some((_, geometry, _)) => {
+                    let t = target.translation.vector;
+                    let yaw = crate::pose::rpy_of(&target.rotation).2.get();
+                    let near = world.arms.get(&self.name).and_then(|a| a.joints).map(|q| q[3]).unwrap_or(0.0);
+                    let Some(to) = geometry.inverse([t.x, t.y, t.z], yaw, near) else {
+                        return Err(DriverError::Unsupported {
+                            device: self.name.clone(),
+                            what: format!("a target outside its joints' ranges, ({:.1}, {:.1}, {:.1}) mm in its base", t.x, t.y, t.z),
+                        });
+                    };
+                    Some(to)
+                }
+                None => None,
+            };
             let holding = world.arms.get(&self.name).and_then(|a| a.holding.clone());
             if holding.is_some() && world.fault(FaultKind::GraspLost) {
                 if let Some(state) = world.arms.get_mut(&self.name) {
@@ -91,29 +110,20 @@ impl Arm for SimArm {
                 }
                 return Err(DriverError::GraspLost);
             }
-            let joints = world.lab.arm(&self.name).and_then(|a| a.joints().map(|j| (j, a.max_speed)));
             let sigma = world.arm_sigma(&self.name);
             let noise = world.normal_vector(sigma);
             let Some(state) = world.arms.get_mut(&self.name) else { return Err(disconnected(&self.name)) };
-            let seconds = match joints.as_ref().and_then(|(j, top)| j.geometry().map(|g| (j, g, *top))) {
-                // An arm whose joints are modelled moves joint by joint (Dobot's `MovJ`): the
-                // slowest joint's trapezoid at the commanded share of the top speed. A target its
-                // joints cannot reach is timed as before and forgets the joints: the checker does
-                // not prove joint ranges yet, so the twin does not refuse what it accepted.
-                Some((model, geometry, top)) => {
-                    let t = target.translation.vector;
-                    let yaw = crate::pose::rpy_of(&target.rotation).2.get();
-                    let near = state.joints.map(|q| q[3]).unwrap_or(0.0);
-                    let q = geometry.inverse([t.x, t.y, t.z], yaw, near);
-                    let seconds = match (state.joints, q) {
-                        (Some(from), Some(to)) => model.motion(speed.get() / top.get().max(1e-9)).move_seconds(&from, &to) + SETTLE,
-                        _ => move_seconds(&state.pose, target, speed),
-                    };
-                    state.joints = q;
-                    seconds
+            // The slowest joint's trapezoid at the commanded share of the top speed; an arm
+            // without a joint model, by its tool's speed.
+            let seconds = match (joints, to, state.joints) {
+                (Some((model, _, top)), Some(to), Some(from)) => {
+                    model.motion(speed.get() / top.get().max(1e-9)).move_seconds(&from, &to) + SETTLE
                 }
-                None => move_seconds(&state.pose, target, speed),
+                _ => move_seconds(&state.pose, target, speed),
             };
+            if to.is_some() {
+                state.joints = to;
+            }
             state.pose = Isometry3::from_parts(Translation3::from(target.translation.vector + noise), target.rotation);
             seconds
         };

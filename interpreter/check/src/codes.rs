@@ -305,6 +305,13 @@ pub const CODES: &[CodeDoc] = &[
         "Give the target a `yaw` and no `roll` or `pitch`. A camera on the tool that looks down is mounted that way: `mount: pose(roll: 180 deg) in ARM.tool`.",
     ),
     doc(
+        "E0504",
+        "outside the arm's joint ranges",
+        "An arm whose joints labflow models (`kinematics` in its model, the MG400's `dobot-mg400`) cannot put its tool everywhere inside its reach: its rear arm and forearm stop at their joint limits and its parallel links bound the angle between them, so what it reaches is a ring of limited height, not a ball. A target known exactly before the run (in `world` or the arm's base, not on a station's nominal pose) that no joint angles reach is refused by the arm's controller. The message gives the target in the arm's base frame.",
+        "move mg to pose(x: 150 mm, z: 250 mm) in mg.base   // above what the MG400's joints reach there",
+        "Lower or raise the target, or bring it toward the middle of the arm's reach.",
+    ),
+    doc(
         "E0801",
         "script does not compile",
         "The Rhai body of a `script fn`, or a Rhai file imported with `use \"f.rhai\" { ... }`, has a syntax error: Rhai's message, at its line and column. Variables must be declared before use, and `eval` and `import` do not exist in scripts.",
@@ -342,7 +349,7 @@ pub const CODES: &[CodeDoc] = &[
     doc(
         "W0503",
         "nominally out of reach",
-        "At a station's nominal pose (`at`), the target lies outside the arm's envelope. The real pose comes from localization, so this is a warning, but it usually means the layout is wrong.",
+        "At a station's nominal pose (`at`), the target lies outside the arm's envelope (its reach, or for an arm whose joints are modelled, its joints' ranges). The real pose comes from localization, so this is a warning, but it usually means the layout is wrong.",
         "station s { at: pose(x: 2 m) in world, handover: ... }",
         "Check the station's `at` and `handover`, and the arm's mount.",
     ),

@@ -390,7 +390,7 @@ use std::arms::mg400
 lab cell {
   arm mg: mg400 { mount: pose() in world, gripper: vacuum { output: 1 }, camera: eye }
   camera eye { mount: pose(roll: 180 deg) in mg.tool }
-  zone table { camera: eye, observe: pose(x: 250 mm, z: 200 mm) in mg.base, pick_z: 22 mm }
+  zone table { camera: eye, observe: pose(x: 270 mm, z: 170 mm) in mg.base, pick_z: 22 mm }
   bins drop { "A": pose(x: 60 mm, y: 280 mm, z: 60 mm) in mg.base }
 }
 protocol p() {

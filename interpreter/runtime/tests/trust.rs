@@ -300,6 +300,42 @@ fn a_four_axis_arm_never_tilts_its_tool_in_the_checker_or_in_the_simulator() {
     assert_eq!(waited, std::time::Duration::ZERO);
 }
 
+#[test]
+fn a_target_outside_the_joints_ranges_is_an_error_in_the_checker_and_refused_by_the_simulator() {
+    let mg = "use std::arms::mg400\nlab c { arm mg: mg400 { mount: pose() in world } }\n";
+    let moving = |x: f64, y: f64, z: f64| {
+        format!("{mg}protocol p() {{\n  move mg to pose(x: {x} mm, y: {y} mm, z: {z} mm) in mg.base recover {{ log \"x\" }}\n}}")
+    };
+    // Where the forward kinematics put the tool at joints well inside their ranges (J1 20°, J2
+    // 30°, J3 40°): reachable, whatever the arithmetic of the inverse.
+    let ([x, y, z], _) = labflow_drivers::kinematics::LevelArm::MG400.forward([20.0, 30.0, 40.0, 0.0]);
+    check(&moving(x, y, z), &[]);
+    // (150, 0, 250) mm is 291 mm from the base, inside the 440 mm reach. By hand: the wrist is
+    // 150 − 43 − 66 = 41 mm out and 250 + 57 = 307 mm up from the shoulder, 309.7 mm; with two
+    // 175 mm links, sin(J2 − J3) = (309.7² − 2·175²) / (2·175²) = 0.566, J2 − J3 = 34.5°, and
+    // J2 = atan2(41, 307) − atan2(175·cos 34.5°, 175 + 175·0.566) = 7.6° − 27.8° = −20.2°, so J3 =
+    // −54.7°: under the forearm's −25°.
+    let far = check(&moving(150.0, 0.0, 250.0), &["E0504"]);
+    assert!(message(&far, "E0504").contains("(150, 0, 250) mm in `mg.base`"), "{}", message(&far, "E0504"));
+    // The simulated MG400 refuses it too, without moving or taking time; it makes the other.
+    let checked = check(mg, &[]);
+    let sim = labflow_drivers::sim::SimLab::new(&checked.lab, SimConfig::default());
+    let arm = labflow_drivers::sim::devices::SimArm { name: "mg".to_string(), world: sim.world.clone() };
+    let go = |t: Translation3<f64>| {
+        block(async {
+            let start = tokio::time::Instant::now();
+            let result = arm.move_to(&Isometry3::from_parts(t, UnitQuaternion::identity()), MillimetresPerSecond::new(100.0)).await;
+            (result, start.elapsed())
+        })
+    };
+    let (result, waited) = go(Translation3::new(150.0, 0.0, 250.0));
+    assert!(matches!(&result, Err(DriverError::Unsupported { what, .. }) if what.contains("joints' ranges")), "{result:?}");
+    assert_eq!(waited, std::time::Duration::ZERO);
+    let (result, waited) = go(Translation3::new(x, y, z));
+    assert!(result.is_ok(), "{result:?}");
+    assert!(waited > std::time::Duration::ZERO);
+}
+
 // --- failures that stay failures ---------------------------------------------------------------
 
 /// A speed only known during the run (a script reaching `random()` is never run by the checker):
@@ -540,10 +576,11 @@ protocol p() {
 #[test]
 fn a_four_axis_arm_looks_at_a_marker_only_through_a_camera_that_looks_down() {
     // The executor looks at a marker from straight above. The MG400's tool is level, so a camera
-    // mounted along the tool's z axis (pointing up) would need the tool turned over: 180°.
+    // mounted along the tool's z axis (pointing up) would need the tool turned over: 180°. (The
+    // station lies 130 mm below the base, so that the view 300 mm above it is where the joints go.)
     let cell = |mount: &str| {
         format!(
-            "use std::arms::mg400\nlab c {{\n  arm mg: mg400 {{ mount: pose() in world, camera: eye }}\n  camera eye {{ {mount} }}\n  station s {{ at: pose(x: 250 mm) in world, marker: aruco(id: 1, size: 30 mm, dict: \"4x4_50\") }}\n}}\nprotocol p() {{\n  localize s using cv with mg recover {{ log \"x\" }}\n}}\n"
+            "use std::arms::mg400\nlab c {{\n  arm mg: mg400 {{ mount: pose() in world, camera: eye }}\n  camera eye {{ {mount} }}\n  station s {{ at: pose(x: 250 mm, z: -130 mm) in world, marker: aruco(id: 1, size: 30 mm, dict: \"4x4_50\") }}\n}}\nprotocol p() {{\n  localize s using cv with mg recover {{ log \"x\" }}\n}}\n"
         )
     };
     let up = check(&cell(""), &["E0503"]);

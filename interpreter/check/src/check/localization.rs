@@ -315,6 +315,15 @@ impl Checker<'_> {
                     self.reach_of(arm, nearest.1, &marker, span, &format!("the nearest point of the probe's touches of `{name}`"));
                 }
             }
+            // Inside the shell, an arm whose joints are modelled reaches less than the ball: the
+            // first touch point its joints do not reach, nearest first (the extremes are above).
+            let inside =
+                |p: &(f64, nalgebra::Point3<f64>)| p.0 <= self.lab.arms[arm].reach.get() && p.0 >= self.lab.arms[arm].min_reach.get();
+            let first_outside =
+                points.iter().filter(|p| inside(p)).find(|p| self.outside_joint_ranges(arm, p.1, &marker).is_some()).copied();
+            if let Some((_, point)) = first_outside {
+                self.reach_of(arm, point, &marker, span, &format!("a point of the probe's touches of `{name}`"));
+            }
         }
     }
 }

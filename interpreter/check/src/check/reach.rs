@@ -127,6 +127,27 @@ impl Checker<'_> {
                 self.diagnostics
                     .push(Diagnostic::error("E0501", message, span, "out of reach").with_hint("move the target, or mount the arm closer"));
             }
+        } else if let Some((outside, nominal)) = self.outside_joint_ranges(arm, position, frame) {
+            // Inside the reach sphere, but where the joints do not go: a level arm's parallel
+            // links and joint stops leave a ring, not a ball.
+            let message = format!(
+                "{what} is at ({}, {}, {}) mm in `{arm_name}.base`, inside `{model}`'s {} mm reach but outside its joints' ranges",
+                fmt(outside.x),
+                fmt(outside.y),
+                fmt(outside.z),
+                fmt(check.reach)
+            );
+            if nominal {
+                self.diagnostics.push(
+                    Diagnostic::warning("W0503", format!("{message} (at the station's nominal pose)"), span, "nominally out of reach")
+                        .with_hint("the station's real pose comes from localization; check its `at` and `handover`"),
+                );
+            } else {
+                self.diagnostics.push(
+                    Diagnostic::error("E0504", message, span, "no joint angles reach it")
+                        .with_hint("lower or raise the target, or bring it nearer the arm's middle reach: the joints' ranges are in the arm model's `kinematics`"),
+                );
+            }
         } else if check.near_edge() {
             self.diagnostics.push(
                 Diagnostic::warning(
@@ -137,6 +158,28 @@ impl Checker<'_> {
                 )
                 .with_hint("near the edge of the envelope the arm moves slowly and the disturbances of a real cell can push it out"),
             );
+        }
+    }
+
+    /// For an arm whose joints are modelled (`kinematics`), a position placed before the run
+    /// (not on a tool) that the limiter refuses because no joint angles within their ranges
+    /// reach it (`Limits::check_position`, the limiter's own test): the position in the arm's
+    /// base frame, and whether it rests on a station's nominal pose.
+    pub(super) fn outside_joint_ranges(
+        &self,
+        arm: usize,
+        position: nalgebra::Point3<f64>,
+        frame: &Frame,
+    ) -> Option<(nalgebra::Point3<f64>, bool)> {
+        let declared = &self.lab.arms[arm];
+        let limits = labflow_cell::limits::Limits::from_model(declared);
+        limits.joints.as_ref()?;
+        let frames::Anchor::Placed(target) = frames::anchor(self.lab, frame)? else { return None };
+        let base = frames::placement(self.lab, &Frame::ArmBase(declared.name.clone()))?;
+        let p = base.world_from_frame.inverse() * target.world_from_frame * position;
+        match limits.check_position(&p) {
+            Err(labflow_cell::limits::LimitViolation::OutsideJoints { .. }) => Some((p, target.nominal)),
+            _ => None,
         }
     }
 

@@ -318,7 +318,7 @@ fn numbers_cross_bit_for_bit() {
 fn a_pose_in_a_declared_frame_must_arrive_and_leave_in_it() {
     let scripts = r#"
 script fn keep(p: pose in mg.base) -> pose in mg.base { p }
-script fn fresh(z: length) -> pose in mg.base { pose(mm(0), mm(0), z) }
+script fn fresh(z: length) -> pose in mg.base { pose(mm(250), mm(0), z) }
 script fn elsewhere(p: pose) -> pose in world { p }
 "#;
     let program = |body: &str| format!("{CELL}{scripts}protocol p() {{\n{body}\n}}\n");
