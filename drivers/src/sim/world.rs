@@ -30,6 +30,13 @@ use std::sync::Arc;
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Placement {
     pub station: String,
+    /// The arm that let it go.
+    pub arm: String,
+    /// The tool at the release against the nest's true handover, in `world` (tool minus truth,
+    /// signed), along x, y and z: what a study measures with a ruler on the table.
+    pub error_x: Millimetres,
+    pub error_y: Millimetres,
+    pub error_z: Millimetres,
     pub position_error: Millimetres,
     pub angle_error: Degrees,
     pub height: Millimetres,
@@ -49,6 +56,11 @@ pub struct Placement {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Stored {
     pub storage: String,
+    pub arm: String,
+    /// As a [`Placement`]'s, against the storage's `at` pose.
+    pub error_x: Millimetres,
+    pub error_y: Millimetres,
+    pub error_z: Millimetres,
     pub position_error: Millimetres,
     pub angle_error: Degrees,
     pub height: Millimetres,
@@ -586,6 +598,7 @@ impl World {
             let Some(world_from_frame) = self.world_from_frame(&storage.at.frame) else { continue };
             seats.push((Seat::Storage(&storage.name), Relative::of(&(world_from_frame * storage.at.isometry()), &world_from_tool)));
         }
+        let axes = |r: &Relative| (Millimetres::new(r.world[0]), Millimetres::new(r.world[1]), Millimetres::new(r.world[2]));
         let nearest = |within: bool| {
             seats.iter().filter(|(_, r)| !within || r.lateral <= NEST_REACH.get()).min_by(|a, b| a.1.distance.total_cmp(&b.1.distance))
         };
@@ -596,8 +609,13 @@ impl World {
                 let (position_error, angle_error, height) =
                     (Millimetres::new(r.lateral), Degrees::new(r.angle), Millimetres::new(r.height));
                 let within_tolerance = position_error <= tolerance.position && tolerance.angle.is_none_or(|a| angle_error <= a);
+                let (error_x, error_y, error_z) = axes(r);
                 let placement = Placement {
                     station: station.name.clone(),
+                    arm: arm.to_string(),
+                    error_x,
+                    error_y,
+                    error_z,
                     position_error,
                     angle_error,
                     height,
@@ -608,8 +626,13 @@ impl World {
                 Some(station.name.clone())
             }
             Some((Seat::Storage(storage), r)) => {
+                let (error_x, error_y, error_z) = axes(r);
                 let stored = Stored {
                     storage: storage.to_string(),
+                    arm: arm.to_string(),
+                    error_x,
+                    error_y,
+                    error_z,
                     position_error: Millimetres::new(r.lateral),
                     angle_error: Degrees::new(r.angle),
                     height: Millimetres::new(r.height),
@@ -746,6 +769,8 @@ struct Relative {
     angle: f64,
     /// Straight-line distance, mm: which of several seats a release is nearest.
     distance: f64,
+    /// The tool's position minus the seat's, in `world`, mm.
+    world: [f64; 3],
 }
 
 impl Relative {
@@ -753,7 +778,14 @@ impl Relative {
         let seat_from_tool = world_from_seat.inverse() * world_from_tool;
         let t = seat_from_tool.translation.vector;
         let up = if (world_from_seat.rotation * Vector3::z()).z < 0.0 { -1.0 } else { 1.0 };
-        Relative { lateral: t.x.hypot(t.y), height: up * t.z, angle: seat_from_tool.rotation.angle().to_degrees(), distance: t.norm() }
+        let world = world_from_tool.translation.vector - world_from_seat.translation.vector;
+        Relative {
+            lateral: t.x.hypot(t.y),
+            height: up * t.z,
+            angle: seat_from_tool.rotation.angle().to_degrees(),
+            distance: t.norm(),
+            world: [world.x, world.y, world.z],
+        }
     }
 }
 

@@ -4,6 +4,7 @@
 //! devices is skipped over instantly while the timeline keeps the virtual times. Monte Carlo runs
 //! draw a fresh world (disturbances, noise, faults) from each seed and spread over threads.
 
+use crate::exec::observe::{Observer, RunEvent, RunObserver, Truth};
 use crate::exec::{ExecOptions, Executor, RunReport};
 use labflow_check::plan::Plan;
 use labflow_drivers::model::Seating;
@@ -194,6 +195,10 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
     let run = runtime.block_on(async {
         let mut exec = options.exec.clone();
         exec.seed = options.sim.seed;
+        if let Some(inner) = exec.observer.take() {
+            let truth = TruthObserver { inner, world: sim.world.clone(), told: std::sync::Mutex::new(Told::default()) };
+            exec.observer = Some(Observer(std::sync::Arc::new(truth)));
+        }
         if options.interruptible {
             let cancel = exec.cancel.get_or_insert_with(Default::default).clone();
             tokio::spawn(async move {
@@ -225,6 +230,99 @@ pub fn dry_run(plan: &Plan, options: &DryRunOptions) -> DryRun {
     }
     let stations = per_station([&world]);
     DryRun { format: FORMAT, seed: options.sim.seed, run, world, stations, success, problems, warnings }
+}
+
+/// Tells the run's observer what the simulated world saw of each pick and place, added to the
+/// [`RunEvent::Handled`] as its [`Truth`]: for a place, the plate the world judged let go by that
+/// arm (a placement at a station, a plate stored or loose) that no earlier place was told; for a
+/// pick, the pick of a part or target the world judged since the last pick. Everything else
+/// passes through as it is.
+struct TruthObserver {
+    inner: Observer,
+    world: labflow_drivers::sim::devices::Shared,
+    /// Which placements, stored and loose plates were told, and how many picks.
+    told: std::sync::Mutex<Told>,
+}
+
+#[derive(Default)]
+struct Told {
+    placements: std::collections::BTreeSet<usize>,
+    stored: std::collections::BTreeSet<usize>,
+    loose: std::collections::BTreeSet<usize>,
+    picks: usize,
+}
+
+/// The first of these, in order, that is this arm's and was not told yet; marked told.
+fn untold<'a, T>(items: &'a [T], arm: &str, arm_of: impl Fn(&T) -> &str, told: &mut std::collections::BTreeSet<usize>) -> Option<&'a T> {
+    let (index, item) = items.iter().enumerate().find(|(i, item)| !told.contains(i) && arm_of(item) == arm)?;
+    told.insert(index);
+    Some(item)
+}
+
+impl RunObserver for TruthObserver {
+    fn event(&self, event: &RunEvent) {
+        let RunEvent::Handled(handling) = event else {
+            self.inner.0.event(event);
+            return;
+        };
+        let truth = match (self.world.lock(), self.told.lock()) {
+            (Ok(world), Ok(mut told)) => {
+                let report = &world.report;
+                let told = &mut *told;
+                let arm = handling.arm.as_str();
+                if handling.kind == "place" {
+                    if let Some(p) = untold(&report.placements, arm, |p| &p.arm, &mut told.placements) {
+                        Some(Truth {
+                            judged: "placement",
+                            at: Some(p.station.clone()),
+                            error: [p.error_x.get(), p.error_y.get(), p.error_z.get()],
+                            position_error: p.position_error.get(),
+                            angle_error: p.angle_error.get(),
+                            outcome: serde_json::to_value(p.outcome).ok().and_then(|v| v.as_str().map(str::to_string)),
+                            within_tolerance: Some(p.within_tolerance),
+                        })
+                    } else if let Some(p) = untold(&report.stored, arm, |p| &p.arm, &mut told.stored) {
+                        Some(Truth {
+                            judged: "stored",
+                            at: Some(p.storage.clone()),
+                            error: [p.error_x.get(), p.error_y.get(), p.error_z.get()],
+                            position_error: p.position_error.get(),
+                            angle_error: p.angle_error.get(),
+                            outcome: None,
+                            within_tolerance: None,
+                        })
+                    } else {
+                        untold(&report.loose, arm, |p| &p.arm, &mut told.loose).map(|p| Truth {
+                            judged: "loose",
+                            at: p.nearest.clone(),
+                            error: [f64::NAN; 3],
+                            position_error: p.distance.get(),
+                            angle_error: f64::NAN,
+                            outcome: Some("loose".to_string()),
+                            within_tolerance: Some(false),
+                        })
+                    }
+                } else if report.picks.len() > told.picks {
+                    told.picks = report.picks.len();
+                    report.picks.last().map(|p| Truth {
+                        judged: "pick",
+                        at: Some(p.what.clone()),
+                        error: [p.error_x.get(), p.error_y.get(), 0.0],
+                        position_error: p.error.get(),
+                        angle_error: f64::NAN,
+                        outcome: Some(if p.held { "held" } else { "missed" }.to_string()),
+                        within_tolerance: None,
+                    })
+                } else {
+                    None
+                }
+            }
+            _ => None,
+        };
+        let mut handling = handling.clone();
+        handling.truth = truth;
+        self.inner.0.event(&RunEvent::Handled(handling));
+    }
 }
 
 /// The errors of the picks that held, named as the studies name them: per axis (the mean of
@@ -320,6 +418,10 @@ pub struct StationStats {
     /// Angle error, deg: mean and 95th percentile.
     pub mean_deg: f64,
     pub p95_deg: f64,
+    /// Every placement's position error, mm, in increasing order (a Monte Carlo's histogram);
+    /// not in the JSON, whose figures above say it.
+    #[serde(skip)]
+    pub errors_mm: Vec<f64>,
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -396,6 +498,7 @@ pub fn per_station<'a>(worlds: impl IntoIterator<Item = &'a SimReport>) -> BTree
             max_mm: mm.last().copied().unwrap_or(0.0),
             mean_deg: mean(&deg),
             p95_deg: percentile(&deg, 0.95),
+            errors_mm: mm,
         };
         stations.insert(station, stats);
     }

@@ -5,8 +5,17 @@
 //! - `/steps`: every step attempt's start and end, a JSON channel of our own (schema
 //!   `labflow.StepEvent`, encoding `jsonschema`): no well-known schema carries a step's id,
 //!   kind, source line, attempt and outcome. Fields: `event` (`start` or `end`), `time` (seconds
-//!   of the run's clock), `step`, `attempt`, `kind`, `line`, and at the end `outcome` (`done`,
-//!   `failed` with `failure` and `reason`, or `body-failed`).
+//!   of the run's clock), `step`, `attempt`, `kind`, `line`, at the start `devices` (the devices
+//!   the step uses as its own, as the timeline names them: a Gantt chart per device), and at the
+//!   end `outcome` (`done`, `failed` with `failure` and `reason`, or `body-failed`).
+//! - `/placements`: every pick and place as it ends, JSON (schema `labflow.Placement`, encoding
+//!   `jsonschema`): `kind` (`pick` or `place`), `step`, `arm`, `item`, `station`, `start`, `end`
+//!   and `duration` (seconds), the commanded tool pose at the grip or release in `world` (`x`,
+//!   `y`, `z` in mm, `yaw` in degrees), `failure` and `reason` when it failed, and in a dry-run
+//!   `truth`, what the simulator saw: `judged` (`placement`, `stored`, `loose` or `pick`), `at`
+//!   (the station, storage or object), `error_x`, `error_y`, `error_z` (mm, tool minus the seat's
+//!   true pose, in `world`), `position_error` (mm, in the seat's plane), `angle_error` (deg),
+//!   `outcome` and `within_tolerance`.
 //! - `/log`: `foxglove.Log`, one per log line, with the protocol's file and the step's line.
 //! - `/tf`: `foxglove.FrameTransforms`: at the start `world` (or the frame an arm is mounted in)
 //!   to each arm's base (`r1.base`) from the lab's mounts; when a station is localized `world` to
@@ -25,7 +34,7 @@
 //! reads such a file). A recorder never changes what the run does: a write that fails is
 //! remembered and told by [`Recorder::finish`], never by failing the run.
 
-use crate::exec::observe::{RunEvent, RunObserver, StepOutcome};
+use crate::exec::observe::{Handling, RunEvent, RunObserver, StepOutcome};
 use foxglove::schemas::{log::Level, FrameTransform, FrameTransforms, Log, Pose, PoseInFrame, Quaternion, Timestamp, Vector3};
 use foxglove::{Channel, Context, McapAttachment, McapWriterHandle, PartialMetadata, RawChannel, Schema};
 use labflow_check::plan::Plan;
@@ -42,6 +51,9 @@ pub const FORMAT: &str = "labflow-recording-1";
 
 /// The step events' JSON schema.
 const STEP_SCHEMA: &str = r#"{"title":"labflow.StepEvent","type":"object","properties":{"event":{"type":"string","enum":["start","end"]},"time":{"type":"number"},"step":{"type":"integer"},"attempt":{"type":"integer"},"kind":{"type":"string"},"line":{"type":"integer"},"outcome":{"type":"string","enum":["done","failed","body-failed"]},"failure":{"type":"string"},"reason":{"type":"string"}},"required":["event","time","step","attempt","kind","line"]}"#;
+
+/// The placements' JSON schema.
+const PLACEMENT_SCHEMA: &str = r#"{"title":"labflow.Placement","type":"object","properties":{"kind":{"type":"string","enum":["pick","place"]},"step":{"type":"integer"},"arm":{"type":"string"},"item":{"type":"string"},"station":{"type":"string"},"start":{"type":"number"},"end":{"type":"number"},"duration":{"type":"number"},"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"yaw":{"type":"number"},"failure":{"type":"string"},"reason":{"type":"string"},"truth":{"type":"object","properties":{"judged":{"type":"string","enum":["placement","stored","loose","pick"]},"at":{"type":"string"},"error_x":{"type":"number"},"error_y":{"type":"number"},"error_z":{"type":"number"},"position_error":{"type":"number"},"angle_error":{"type":"number"},"outcome":{"type":"string"},"within_tolerance":{"type":"boolean"}},"required":["judged"]}},"required":["kind","step","arm","start","end","duration","x","y","z","yaw"]}"#;
 
 /// What a recording keeps beside the events.
 #[derive(Clone, Debug, Default)]
@@ -66,6 +78,7 @@ pub struct RecordError {
 
 struct Channels {
     steps: Arc<RawChannel>,
+    placements: Arc<RawChannel>,
     log: Channel<Log>,
     tf: Channel<FrameTransforms>,
     poses: HashMap<String, Channel<PoseInFrame>>,
@@ -97,8 +110,15 @@ impl Recorder {
             .schema(Schema::new("labflow.StepEvent", "jsonschema", STEP_SCHEMA.as_bytes().to_vec()))
             .build_raw()
             .map_err(|e| fail(e.to_string()))?;
+        let placements = context
+            .channel_builder("/placements")
+            .message_encoding("json")
+            .schema(Schema::new("labflow.Placement", "jsonschema", PLACEMENT_SCHEMA.as_bytes().to_vec()))
+            .build_raw()
+            .map_err(|e| fail(e.to_string()))?;
         let channels = Channels {
             steps,
+            placements,
             log: context.channel_builder("/log").build(),
             tf: context.channel_builder("/tf").build(),
             poses: HashMap::new(),
@@ -209,12 +229,20 @@ impl RunObserver for Recorder {
     fn event(&self, event: &RunEvent) {
         let Ok(mut channels) = self.channels.lock() else { return };
         match event {
-            RunEvent::StepStarted { time, step, attempt, kind, line } => {
+            RunEvent::StepStarted { time, step, attempt, kind, line, devices } => {
                 if let Ok(mut steps) = self.steps.lock() {
                     steps.insert(*step, (kind, *line));
                 }
-                let event =
-                    StepEvent { event: "start", time: *time, step: *step, attempt: *attempt, kind, line: *line, ..StepEvent::default() };
+                let event = StepEvent {
+                    event: "start",
+                    time: *time,
+                    step: *step,
+                    attempt: *attempt,
+                    kind,
+                    line: *line,
+                    devices: devices.clone(),
+                    ..StepEvent::default()
+                };
                 self.step_event(&channels, &event);
             }
             RunEvent::StepEnded { time, step, attempt, outcome } => {
@@ -258,6 +286,69 @@ impl RunObserver for Recorder {
                     channel.log_with_time(&message, ns);
                 }
             }
+            RunEvent::Handled(handling) => match serde_json::to_vec(&PlacementEvent::of(handling)) {
+                Ok(bytes) => channels.placements.log_with_meta(&bytes, PartialMetadata { log_time: Some(self.nanos(handling.end)) }),
+                Err(e) => self.remember(e.to_string()),
+            },
+        }
+    }
+}
+
+/// One record of `/placements` (a number that is none, a loose plate's error, is left out).
+#[derive(Debug, Default, Serialize, serde::Deserialize)]
+struct PlacementEvent {
+    kind: String,
+    step: u32,
+    arm: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    item: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    station: Option<String>,
+    start: f64,
+    end: f64,
+    duration: f64,
+    x: f64,
+    y: f64,
+    z: f64,
+    yaw: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    failure: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    reason: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    truth: Option<RecordedTruth>,
+}
+
+impl PlacementEvent {
+    fn of(h: &Handling) -> PlacementEvent {
+        let number = |v: f64| v.is_finite().then_some(v);
+        let [x, y, z, yaw] = h.target;
+        PlacementEvent {
+            kind: h.kind.to_string(),
+            step: h.step,
+            arm: h.arm.clone(),
+            item: h.item.clone(),
+            station: h.station.clone(),
+            start: h.start,
+            end: h.end,
+            duration: h.end - h.start,
+            x,
+            y,
+            z,
+            yaw,
+            failure: h.failure.as_ref().map(|(f, _)| f.clone()),
+            reason: h.failure.as_ref().map(|(_, r)| r.clone()),
+            truth: h.truth.as_ref().map(|t| RecordedTruth {
+                judged: t.judged.to_string(),
+                at: t.at.clone(),
+                error_x: number(t.error[0]),
+                error_y: number(t.error[1]),
+                error_z: number(t.error[2]),
+                position_error: number(t.position_error),
+                angle_error: number(t.angle_error),
+                outcome: t.outcome.clone(),
+                within_tolerance: t.within_tolerance,
+            }),
         }
     }
 }
@@ -271,6 +362,8 @@ struct StepEvent {
     attempt: u64,
     kind: &'static str,
     line: usize,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    devices: Vec<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     outcome: Option<&'static str>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -327,6 +420,8 @@ pub struct Recording {
     pub transforms: Vec<RecordedTransform>,
     /// The stations localized, with the time and the transform to their instrument frame.
     pub localizations: Vec<RecordedTransform>,
+    /// Every pick and place, in the order they ended.
+    pub placements: Vec<RecordedPlacement>,
     /// Seconds from the start to the last message.
     pub duration: f64,
     /// Whether the file ended as a closed recording does (its footer read); a recording cut off
@@ -354,6 +449,8 @@ pub struct RecordedStep {
     pub attempt: u64,
     pub kind: String,
     pub line: usize,
+    /// The devices it used as its own (none recorded by a recording older than the field).
+    pub devices: Vec<String>,
     /// Seconds of the run's clock.
     pub start: f64,
     /// When it ended, unless the recording stops first.
@@ -362,6 +459,52 @@ pub struct RecordedStep {
     pub outcome: Option<String>,
     pub failure: Option<String>,
     pub reason: Option<String>,
+}
+
+/// A pick or a place as `/placements` recorded it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RecordedPlacement {
+    /// `pick` or `place`.
+    pub kind: String,
+    pub step: u32,
+    pub arm: String,
+    pub item: Option<String>,
+    pub station: Option<String>,
+    /// Seconds of the run's clock.
+    pub start: f64,
+    pub end: f64,
+    pub duration: f64,
+    /// The commanded tool pose at the grip or release in `world`: x, y, z (mm) and yaw (deg).
+    pub target: [f64; 4],
+    pub failure: Option<String>,
+    pub reason: Option<String>,
+    /// What the simulator saw (a dry-run).
+    pub truth: Option<RecordedTruth>,
+}
+
+/// The simulator's truth of a pick or place (see the `/placements` topic).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct RecordedTruth {
+    pub judged: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub at: Option<String>,
+    /// Tool minus the seat's true pose, in `world`, mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_x: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_y: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_z: Option<f64>,
+    /// In the seat's plane, mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_error: Option<f64>,
+    /// Degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angle_error: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outcome: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub within_tolerance: Option<bool>,
 }
 
 #[derive(Clone, Debug, Default, Serialize)]
@@ -401,6 +544,8 @@ struct StepEventIn {
     attempt: u64,
     kind: String,
     line: usize,
+    #[serde(default)]
+    devices: Vec<String>,
     outcome: Option<String>,
     failure: Option<String>,
     reason: Option<String>,
@@ -462,6 +607,7 @@ pub fn read(bytes: &[u8]) -> Result<Recording, String> {
                                 attempt: event.attempt,
                                 kind: event.kind,
                                 line: event.line,
+                                devices: event.devices,
                                 start: event.time,
                                 ..RecordedStep::default()
                             });
@@ -473,6 +619,23 @@ pub fn read(bytes: &[u8]) -> Result<Recording, String> {
                             open.failure = event.failure;
                             open.reason = event.reason;
                         }
+                    }
+                    "labflow.Placement" => {
+                        let Ok(p) = serde_json::from_slice::<PlacementEvent>(&data) else { continue };
+                        recording.placements.push(RecordedPlacement {
+                            kind: p.kind,
+                            step: p.step,
+                            arm: p.arm,
+                            item: p.item,
+                            station: p.station,
+                            start: p.start,
+                            end: p.end,
+                            duration: p.duration,
+                            target: [p.x, p.y, p.z, p.yaw],
+                            failure: p.failure,
+                            reason: p.reason,
+                            truth: p.truth,
+                        });
                     }
                     "foxglove.Log" => {
                         if let Ok(log) = Log::decode(&data[..]) {
@@ -509,4 +672,70 @@ pub fn read(bytes: &[u8]) -> Result<Recording, String> {
     }
     recording.duration = last_ns.saturating_sub(start_ns) as f64 / 1e9;
     Ok(recording)
+}
+
+/// A pick and the place that followed it with the same arm: one row of a report's
+/// `placements.csv`. A place with no pick before it (the arm held the item from the start) or a
+/// pick with no place after it (the run stopped, or the item was let go by a `release`) is a
+/// transfer with one side.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Transfer {
+    pub arm: String,
+    pub item: Option<String>,
+    pub pick: Option<RecordedPlacement>,
+    pub place: Option<RecordedPlacement>,
+}
+
+impl Transfer {
+    /// From the start of the pick (or the place) to the end of the place (or the pick), s.
+    pub fn duration(&self) -> f64 {
+        let start = self.pick.as_ref().or(self.place.as_ref()).map(|p| p.start).unwrap_or(0.0);
+        let end = self.place.as_ref().or(self.pick.as_ref()).map(|p| p.end).unwrap_or(0.0);
+        end - start
+    }
+}
+
+impl Recording {
+    /// The picks and places paired into transfers, in the order each transfer began: each arm's
+    /// place goes with the last pick that arm made before it and that no place took yet. A
+    /// failed pick holds nothing and is a transfer of its own.
+    pub fn transfers(&self) -> Vec<Transfer> {
+        let mut out: Vec<Transfer> = Vec::new();
+        // Per arm, the transfer whose pick awaits its place.
+        let mut open: HashMap<String, usize> = HashMap::new();
+        for p in &self.placements {
+            match p.kind.as_str() {
+                "pick" => {
+                    let index = out.len();
+                    out.push(Transfer { arm: p.arm.clone(), item: p.item.clone(), pick: Some(p.clone()), place: None });
+                    if p.failure.is_none() {
+                        open.insert(p.arm.clone(), index);
+                    } else {
+                        open.remove(&p.arm);
+                    }
+                }
+                _ => match open.remove(&p.arm).and_then(|i| out.get_mut(i)) {
+                    Some(transfer) => {
+                        if transfer.item.is_none() {
+                            transfer.item = p.item.clone();
+                        }
+                        transfer.place = Some(p.clone());
+                    }
+                    None => out.push(Transfer { arm: p.arm.clone(), item: p.item.clone(), pick: None, place: Some(p.clone()) }),
+                },
+            }
+        }
+        out
+    }
+
+    /// Every device the steps used, in the order each first appears.
+    pub fn devices(&self) -> Vec<String> {
+        let mut out: Vec<String> = Vec::new();
+        for device in self.steps.iter().flat_map(|s| s.devices.iter()) {
+            if !out.contains(device) {
+                out.push(device.clone());
+            }
+        }
+        out
+    }
 }

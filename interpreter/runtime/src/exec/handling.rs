@@ -1,6 +1,7 @@
 //! Handling: moving an arm's tool to a pose in `world` (levelled for a 4-axis arm, the reach it
 //! used kept), and picking and placing (approach from above, grip or release, retreat).
 
+use super::observe::{Handling, RunEvent};
 use super::trace::touch;
 use super::{ExecError, Executor};
 use labflow_check::claims::Access;
@@ -39,7 +40,35 @@ impl Executor<'_> {
 
     /// Pick or place: approach from above, go to the target, grip or release, retreat. The intent
     /// (a grip or a release) says which, and goes to the monitor just before the gripper acts.
+    /// The observer is told of it when it ends ([`RunEvent::Handled`]), done or failed.
     pub(super) async fn handle(&self, arm: &str, target: &Isometry3<f64>, intent: Intent) -> Result<(), ExecError> {
+        let start = self.now();
+        let (kind, item, station, step) = match &intent {
+            Intent::Grip { item, station, step, .. } => ("pick", item.clone(), station.clone(), *step),
+            Intent::Release { item, station, step, .. } => ("place", item.clone(), station.clone(), *step),
+            _ => ("handle", None, None, 0),
+        };
+        let result = self.pick_or_place(arm, target, intent).await;
+        self.observe(|| {
+            let t = target.translation.vector;
+            let yaw = labflow_check::value::rpy_degrees(&target.rotation)[2];
+            RunEvent::Handled(Box::new(Handling {
+                start,
+                end: self.now(),
+                step,
+                kind,
+                arm: arm.to_string(),
+                item,
+                station,
+                target: [t.x, t.y, t.z, yaw],
+                failure: result.as_ref().err().map(|e| (e.kind().name().to_string(), e.reason())),
+                truth: None,
+            }))
+        });
+        result
+    }
+
+    async fn pick_or_place(&self, arm: &str, target: &Isometry3<f64>, intent: Intent) -> Result<(), ExecError> {
         let pick = matches!(intent, Intent::Grip { .. });
         let gripper = self.devices.gripper(arm)?;
         let speed = self.arm_speed(arm);

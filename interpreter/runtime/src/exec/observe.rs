@@ -1,5 +1,5 @@
-//! What a run tells an observer as it goes: each step attempt's start and end, each log line,
-//! each localization. A recorder (an MCAP file, a journal, a live view) is an observer.
+//! What a run tells an observer as it goes: each step attempt's start (with the devices it
+//! uses) and end, each log line, each localization, each pick and place. A recorder (an MCAP file, a journal, a live view) is an observer.
 //!
 //! Times are the run's clock, seconds from its start: virtual time in a dry-run, the wall clock
 //! on a real cell. An observer is called on the executor's task, between the step's work and
@@ -32,6 +32,9 @@ pub enum RunEvent {
         attempt: u64,
         kind: &'static str,
         line: usize,
+        /// The devices it uses as its own (arms, bases, cameras, scanners, stations), as the
+        /// timeline names them; empty for a step that uses none (or a compound step).
+        devices: Vec<String>,
     },
     StepEnded {
         time: f64,
@@ -52,6 +55,50 @@ pub enum RunEvent {
         world_from_inst: Isometry3<f64>,
         world_from_marker: Isometry3<f64>,
     },
+    /// A pick or a place ended (done or failed).
+    Handled(Box<Handling>),
+}
+
+/// A pick or a place: where the arm was sent, how long it took, and how it ended.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Handling {
+    /// When it began and ended, seconds of the run's clock.
+    pub start: f64,
+    pub end: f64,
+    pub step: u32,
+    /// `pick` or `place`.
+    pub kind: &'static str,
+    pub arm: String,
+    pub item: Option<String>,
+    /// The station whose nest it picks from or places at, when it is one.
+    pub station: Option<String>,
+    /// The commanded tool pose at the grip or the release, in `world`: x, y, z in mm and the yaw
+    /// about `world`'s z in degrees.
+    pub target: [f64; 4],
+    /// Why it failed, if it did (the failure's kind and reason).
+    pub failure: Option<(String, String)>,
+    /// What the simulator found it did (a dry-run only; a real run cannot know).
+    pub truth: Option<Truth>,
+}
+
+/// What the simulated world saw of a pick or a place: the truth a real run cannot know.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Truth {
+    /// Where the plate was let go: the station (`placement`), the storage (`stored`), nowhere
+    /// (`loose`); for a pick of a part found by vision, `pick`.
+    pub judged: &'static str,
+    /// The station or storage it was judged at, or the object picked.
+    pub at: Option<String>,
+    /// The tool's pose at the release against the seat's true pose, in `world`, mm (tool minus
+    /// truth); for a pick, the tool against the object, in the table plane (z 0).
+    pub error: [f64; 3],
+    /// In the seat's plane, mm, and the angle between the two, degrees.
+    pub position_error: f64,
+    pub angle_error: f64,
+    /// The seat's outcome (`seated`, `partial`, `missed`, `dropped-high`, `crashed`), or for a
+    /// pick `held` or `missed`.
+    pub outcome: Option<String>,
+    pub within_tolerance: Option<bool>,
 }
 
 /// Told every [`RunEvent`] of a run, in order.

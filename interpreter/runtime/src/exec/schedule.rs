@@ -144,6 +144,7 @@ impl Executor<'_> {
                 attempt,
                 kind: step.kind.name(),
                 line: step.location.line,
+                devices: if step.kind.bodies().is_empty() { own_devices(step, &self.state().vars) } else { Vec::new() },
             });
             let outcome = self.step_once(step).await;
             self.observe(|| RunEvent::StepEnded {
@@ -210,21 +211,7 @@ impl Executor<'_> {
         if !step.kind.bodies().is_empty() {
             return;
         }
-        // The devices it uses; those it only reads (the base under an arm) are not its own.
-        let devices: Vec<String> = step
-            .resources
-            .iter()
-            .filter(|r| !step.reads.contains(r))
-            .filter_map(|r| match r {
-                Resource::Arm(a) | Resource::Base(a) | Resource::Camera(a) | Resource::Scanner(a) => Some(a.clone()),
-                Resource::Station(StationRef::Name(s)) => Some(s.clone()),
-                Resource::Station(StationRef::Var(v)) => match state.vars.get(v) {
-                    Some(RtValue::Entity { name, .. }) => Some(name.clone()),
-                    _ => None,
-                },
-                Resource::Frames(_) | Resource::Zone(_) | Resource::Var(_) => None,
-            })
-            .collect();
+        let devices = own_devices(step, &state.vars);
         let end = self.now();
         state.timeline.push(TimelineEntry {
             step: step.id,
@@ -319,4 +306,21 @@ fn conflicts(a: &Step, b: &Step) -> bool {
     }
     let writes = |step: &Step, r: &Resource| !step.reads.contains(r);
     a.resources.iter().any(|x| b.resources.iter().any(|y| labflow_check::claims::overlap(x, y) && (writes(a, x) || writes(b, y))))
+}
+
+/// The devices a step uses as its own; those it only reads (the base under an arm) are not.
+fn own_devices(step: &Step, vars: &std::collections::HashMap<String, RtValue>) -> Vec<String> {
+    step.resources
+        .iter()
+        .filter(|r| !step.reads.contains(r))
+        .filter_map(|r| match r {
+            Resource::Arm(a) | Resource::Base(a) | Resource::Camera(a) | Resource::Scanner(a) => Some(a.clone()),
+            Resource::Station(StationRef::Name(s)) => Some(s.clone()),
+            Resource::Station(StationRef::Var(v)) => match vars.get(v) {
+                Some(RtValue::Entity { name, .. }) => Some(name.clone()),
+                _ => None,
+            },
+            Resource::Frames(_) | Resource::Zone(_) | Resource::Var(_) => None,
+        })
+        .collect()
 }
