@@ -107,6 +107,12 @@ enum Command {
         /// Record the run to this MCAP file (Foxglove's schemas; read it with `labflow inspect`).
         #[arg(long, value_name = "PATH")]
         record: Option<PathBuf>,
+        /// Write a report into this directory: for one run, its tables (steps.csv,
+        /// placements.csv) and plots (gantt.svg, path-ARM.svg) and the recording they are read
+        /// from (run.mcap, unless --record names another file); for a Monte Carlo, a histogram of
+        /// the placement error per station (handover-STATION.svg).
+        #[arg(long, value_name = "DIR")]
+        report: Option<PathBuf>,
         /// How the simulated cameras see: `model` (noise over the truth, fast) or `rendered`
         /// (each frame rendered through the camera model and read by the OpenCV pipeline).
         #[arg(long, value_enum, default_value_t = VisionMode::Model)]
@@ -174,6 +180,14 @@ enum Command {
         /// How to print the result.
         #[arg(long, value_enum, default_value_t = Format::Human)]
         format: Format,
+    },
+    #[cfg(feature = "runtime")]
+    /// Write a recording's report: steps.csv, placements.csv, gantt.svg and path-ARM.svg.
+    Report {
+        recording: PathBuf,
+        /// The directory to write into (made when missing).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
     },
     #[cfg(feature = "runtime")]
     /// Summarize a recording (`run`, `dry-run --record`): steps with their outcomes and
@@ -341,6 +355,7 @@ fn run() -> i32 {
             touch_noise,
             no_timeline,
             record,
+            report,
             vision,
             format,
             allow_unchecked,
@@ -357,6 +372,7 @@ fn run() -> i32 {
                 touch_noise,
                 timeline: !no_timeline,
                 record,
+                report,
                 rendered: vision == VisionMode::Rendered,
                 format,
                 allow_unchecked,
@@ -378,6 +394,8 @@ fn run() -> i32 {
             };
             crate::run::run(&file, &cell, request, style)
         }
+        #[cfg(feature = "runtime")]
+        Command::Report { recording, out } => crate::report::report(&recording, &out),
         #[cfg(feature = "runtime")]
         Command::Inspect { recording, format } => crate::recording::inspect(&recording, format == Format::Json),
         #[cfg(feature = "runtime")]
@@ -447,6 +465,7 @@ struct DryRunRequest {
     touch_noise: Option<f64>,
     timeline: bool,
     record: Option<PathBuf>,
+    report: Option<PathBuf>,
     rendered: bool,
     format: Format,
     allow_unchecked: bool,
@@ -590,7 +609,15 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
     }
     if request.runs == 1 {
         options.interruptible = true;
-        let recorder = match &request.record {
+        // A report is read from the run's recording: the one asked for, or one in its directory.
+        let record = request.record.clone().or_else(|| request.report.as_ref().map(|dir| dir.join("run.mcap")));
+        if let (None, Some(path)) = (&request.record, &record) {
+            if let Err(e) = std::fs::remove_file(path).or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(()) } else { Err(e) }) {
+                errln!("error: {}: {e}", path.display());
+                return EXIT_USAGE;
+            }
+        }
+        let recorder = match &record {
             Some(path) => match crate::recording::start(path, &plan, "dry-run", file, None) {
                 Ok(recorder) => {
                     options.exec.observer = Some(labflow_runtime::exec::observe::Observer(recorder.clone()));
@@ -608,6 +635,19 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
             if let Err(e) = crate::recording::finish(&recorder) {
                 errln!("error: {e}");
                 return EXIT_ERRORS;
+            }
+        }
+        if let (Some(dir), Some(path)) = (&request.report, &record) {
+            let written = std::fs::read(path)
+                .map_err(|e| format!("{}: {e}", path.display()))
+                .and_then(|bytes| labflow_runtime::record::read(&bytes).map_err(|e| format!("{}: {e}", path.display())))
+                .and_then(|recording| crate::report::write(&recording, dir));
+            match written {
+                Ok(files) => errln!("report: {} files in {}", files.len(), dir.display()),
+                Err(e) => {
+                    errln!("error: {e}");
+                    return EXIT_USAGE;
+                }
             }
         }
         match request.format {
@@ -640,6 +680,15 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
     match request.format {
         Format::Json => outln!("{}", serde_json::to_string_pretty(&result).unwrap_or_default()),
         Format::Human => out!("{}", crate::dry_run::render_monte_carlo(&result)),
+    }
+    if let Some(dir) = &request.report {
+        match crate::report::write_monte_carlo(&result, dir) {
+            Ok(files) => errln!("report: {} files in {}", files.len(), dir.display()),
+            Err(e) => {
+                errln!("error: {e}");
+                return EXIT_USAGE;
+            }
+        }
     }
     if required.is_some_and(|r| !meets_rate(&result, r)) {
         EXIT_ERRORS

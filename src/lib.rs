@@ -21,6 +21,8 @@ pub mod plan_text;
 pub mod recording;
 pub mod render;
 #[cfg(feature = "runtime")]
+pub mod report;
+#[cfg(feature = "runtime")]
 pub mod run;
 #[cfg(feature = "runtime")]
 pub mod vision_sim;

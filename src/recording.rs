@@ -134,6 +134,52 @@ pub fn render(recording: &Recording) -> String {
         let [x, y, z] = l.translation.map(|m| m * 1000.0);
         let _ = writeln!(out, "localized {} at {}: ({x:.1}, {y:.1}, {z:.1}) mm in {}", l.child, crate::dry_run::clock(l.time), l.parent);
     }
+    let picks = recording.placements.iter().filter(|p| p.kind == "pick").count();
+    if !recording.placements.is_empty() {
+        let _ = writeln!(out, "placements: {} places, {picks} picks", recording.placements.len() - picks);
+    }
+    for p in &recording.placements {
+        let [x, y, z, _] = p.target;
+        let at = p.station.as_deref().map(|s| format!(" at {s}")).unwrap_or_default();
+        let item = p.item.as_deref().map(|i| format!(" {i}")).unwrap_or_default();
+        let truth = match &p.truth {
+            Some(t) => {
+                let mm = |v: Option<f64>| v.map(|v| format!("{v:+.2}")).unwrap_or_else(|| "?".to_string());
+                let error = match (t.error_x, t.error_y, t.error_z) {
+                    (Some(_), Some(_), _) => format!(
+                        "  error ({}, {}, {}) mm, {} mm in plane, {} deg",
+                        mm(t.error_x),
+                        mm(t.error_y),
+                        mm(t.error_z),
+                        t.position_error.map(|v| format!("{v:.2}")).unwrap_or_else(|| "?".to_string()),
+                        t.angle_error.map(|v| format!("{v:.2}")).unwrap_or_else(|| "?".to_string()),
+                    ),
+                    _ => String::new(),
+                };
+                let judged = match (t.judged.as_str(), &t.at) {
+                    ("placement", _) => String::new(),
+                    (judged, Some(seat)) => format!(" ({judged} at {seat})"),
+                    (judged, None) => format!(" ({judged})"),
+                };
+                let within = match t.within_tolerance {
+                    Some(false) => ", outside tolerance",
+                    _ => "",
+                };
+                format!("{error}  {}{judged}{within}", t.outcome.as_deref().unwrap_or(""))
+            }
+            None => String::new(),
+        };
+        let failed = p.failure.as_ref().map(|f| format!("  failed: {f}: {}", p.reason.as_deref().unwrap_or(""))).unwrap_or_default();
+        let _ = writeln!(
+            out,
+            "  {:>9}  {:<5} {}{item}{at} step {} ({x:.1}, {y:.1}, {z:.1}) mm {:>8}{truth}{failed}",
+            crate::dry_run::clock(p.start),
+            p.kind,
+            p.arm,
+            p.step,
+            crate::dry_run::clock(p.duration)
+        );
+    }
     let _ = writeln!(out, "logs: {}", recording.logs.len());
     if !recording.complete {
         let why = recording.cut.as_deref().map(|c| format!(" ({c})")).unwrap_or_default();
