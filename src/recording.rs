@@ -147,17 +147,18 @@ pub fn render(recording: &Recording) -> String {
                 let mm = |v: Option<f64>| v.map(|v| format!("{v:+.2}")).unwrap_or_else(|| "?".to_string());
                 let error = match (t.error_x, t.error_y, t.error_z) {
                     (Some(_), Some(_), _) => format!(
-                        "  error ({}, {}, {}) mm, {} mm in plane, {} deg",
+                        "  error ({}, {}, {}) mm, {} mm in plane{}",
                         mm(t.error_x),
                         mm(t.error_y),
                         mm(t.error_z),
                         t.position_error.map(|v| format!("{v:.2}")).unwrap_or_else(|| "?".to_string()),
-                        t.angle_error.map(|v| format!("{v:.2}")).unwrap_or_else(|| "?".to_string()),
+                        t.angle_error.map(|v| format!(", {v:.2} deg")).unwrap_or_default(),
                     ),
                     _ => String::new(),
                 };
                 let judged = match (t.judged.as_str(), &t.at) {
                     ("placement", _) => String::new(),
+                    ("pick", Some(what)) => format!(" ({what})"),
                     (judged, Some(seat)) => format!(" ({judged} at {seat})"),
                     (judged, None) => format!(" ({judged})"),
                 };
