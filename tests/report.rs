@@ -90,13 +90,13 @@ fn check_report(dir: &Path, result: &Value, arms: &[&str]) {
         let start = entry["start"].as_f64().expect("start");
         let row = steps
             .iter()
-            .find(|r| r["step"] == entry["step"].to_string() && (number(r, "start").expect("start") - start).abs() < 1e-6)
+            .find(|r| number(r, "step") == entry["step"].as_f64() && (number(r, "start").expect("start") - start).abs() < 1e-6)
             .unwrap_or_else(|| panic!("{entry} in steps.csv"));
         let duration = number(row, "duration").expect("ended");
         assert!((duration - entry["duration"].as_f64().expect("duration")).abs() < 1e-6, "{entry}");
         assert!((number(row, "end").expect("end") - (start + duration)).abs() < 1e-6);
         assert_eq!(row["devices"].replace(' ', ", "), entry["devices"].as_str().expect("devices"), "{entry}");
-        assert_eq!(row["line"], entry["line"].to_string());
+        assert_eq!(number(row, "line"), entry["line"].as_f64());
     }
 
     // placements.csv: one row per transfer; the places are the plates and parts the simulated
