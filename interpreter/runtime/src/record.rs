@@ -8,11 +8,34 @@
 //!   of the run's clock), `step`, `attempt`, `kind`, `line`, and at the end `outcome` (`done`,
 //!   `failed` with `failure` and `reason`, or `body-failed`).
 //! - `/log`: `foxglove.Log`, one per log line, with the protocol's file and the step's line.
-//! - `/tf`: `foxglove.FrameTransforms`: at the start `world` (or the frame an arm is mounted in)
-//!   to each arm's base (`r1.base`) from the lab's mounts; when a station is localized `world` to
-//!   its instrument frame (`sealer.inst`) and to its marker (`sealer.marker`).
-//! - `/localized/<station>/inst` and `/localized/<station>/marker`: `foxglove.PoseInFrame` in
-//!   `world`, the poses a localization found.
+//! - `/tf`: `foxglove.FrameTransforms`. At the start, the transforms the lab fixes: `world` (or
+//!   the frame an arm is mounted in) to each arm's base (`r1.base`) from the lab's mounts, each
+//!   camera's frame on what carries it (`world` → `top_cam`, `r1.tool` → `wrist`), each marker
+//!   set's markers (`world` → `ws.2`). After each motion, each arm's tool flange in its base
+//!   (`r1.base` → `r1.tool`), where the device says it is. When a station is localized, `world`
+//!   to its rough marker (`sealer.marker.rough`), and at its end to its instrument frame
+//!   (`sealer.inst`) and its marker (`sealer.marker`).
+//! - `/scene`: `foxglove.SceneUpdate` of the cell at the start: each arm's base (`arm/r1`, in
+//!   `r1.base`) and tool (`tool/r1`, in `r1.tool`, so it moves with `/tf`), each fixed or carried
+//!   camera, each station at its nominal pose with its nest (a plate's footprint at the
+//!   handover), each storage. The shapes mark places; the lab declares no device geometry.
+//! - `/localized/<station>/rough` (the rough marker pose), `.../fine` (the touches' fit of the
+//!   instrument frame), `.../inst` and `.../marker` (the frames the localization ends with):
+//!   `foxglove.PoseInFrame` in `world`.
+//! - `/localization`: a JSON channel of our own (schema `labflow.Localization`), because
+//!   `PoseInFrame` carries no uncertainty: per stage (`rough`, `fine`) the pose (`position_m`,
+//!   `orientation` x y z w), the rough pose's `source` (`vl`, `cv`, `vl+cv`), `camera` and
+//!   `reprojection_px`, the fit's `rms_residual_mm` and `contacts`, and how far the fine marker
+//!   is from the rough one (`correction_mm`, `correction_deg`: what the rough pose missed by).
+//! - `/localization/uncertainty`: `foxglove.SceneUpdate`, the same figures to look at: a sphere
+//!   at the rough marker as wide as its miss, one at the fine marker as wide as the fit's residual.
+//! - `/contacts`: `foxglove.SceneUpdate`, every touch contact (the probe tip's centre when it
+//!   stopped) as a sphere of the tip's diameter, coloured by face.
+//!
+//! Camera frames are not recorded: the `Vision` drivers give the executor detections, not images.
+//!
+//! Once live ([`Recorder::go_live`], `--live`), the fixed transforms and the scene are sent
+//! again at each step's end, so a viewer that joins late sees the cell.
 //!
 //! Lengths are metres (Foxglove's unit), converted from the lab's millimetres. The plan (JSON),
 //! the protocol source and the cell file are attachments; the metadata record `labflow` says the
@@ -26,15 +49,20 @@
 //! remembered and told by [`Recorder::finish`], never by failing the run.
 
 use crate::exec::observe::{RunEvent, RunObserver, StepOutcome};
-use foxglove::schemas::{log::Level, FrameTransform, FrameTransforms, Log, Pose, PoseInFrame, Quaternion, Timestamp, Vector3};
+use foxglove::schemas::{
+    log::Level, Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, Log, Pose, PoseInFrame, Quaternion, SceneEntity,
+    SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3,
+};
 use foxglove::{Channel, Context, McapAttachment, McapWriterHandle, PartialMetadata, RawChannel, Schema};
+use labflow_check::model::{Lab, Tool};
 use labflow_check::plan::Plan;
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Point3};
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// The `format` a recording's `labflow` metadata says; readers check it.
@@ -64,10 +92,17 @@ pub struct RecordError {
     pub reason: String,
 }
 
+/// A localization's records' JSON schema.
+const LOCALIZATION_SCHEMA: &str = r#"{"title":"labflow.Localization","type":"object","properties":{"stage":{"type":"string","enum":["rough","fine"]},"time":{"type":"number"},"step":{"type":"integer"},"station":{"type":"string"},"source":{"type":"string","enum":["vl","cv","vl+cv"]},"camera":{"type":"string"},"reprojection_px":{"type":"number"},"rms_residual_mm":{"type":"number"},"contacts":{"type":"integer"},"correction_mm":{"type":"number"},"correction_deg":{"type":"number"},"position_m":{"type":"array","items":{"type":"number"}},"orientation":{"type":"array","items":{"type":"number"}}},"required":["stage","time","step","station","position_m","orientation"]}"#;
+
 struct Channels {
     steps: Arc<RawChannel>,
+    localization: Arc<RawChannel>,
     log: Channel<Log>,
     tf: Channel<FrameTransforms>,
+    scene: Channel<SceneUpdate>,
+    contacts: Channel<SceneUpdate>,
+    uncertainty: Channel<SceneUpdate>,
     poses: HashMap<String, Channel<PoseInFrame>>,
 }
 
@@ -81,26 +116,59 @@ pub struct Recorder {
     channels: Mutex<Channels>,
     /// Each step's kind and line, from its start, for its end's record.
     steps: Mutex<HashMap<u32, (&'static str, usize)>>,
+    /// Each station's last rough marker pose, for the fine fit's correction.
+    rough: Mutex<HashMap<String, Isometry3<f64>>>,
+    /// Contacts recorded so far (each one's scene entity is numbered).
+    contacts: Mutex<usize>,
+    /// Each probing arm's tip diameter, metres (the contacts' spheres).
+    tips: HashMap<String, f64>,
+    /// The transforms fixed for the run and the scene, sent again at each step's end while a
+    /// live viewer may have joined late ([`Recorder::go_live`]).
+    fixed: (Vec<FrameTransform>, SceneUpdate),
+    live: AtomicBool,
     error: Mutex<Option<String>>,
 }
 
 impl Recorder {
-    /// Creates the file (never overwriting one), writes the metadata, the attachments and the
-    /// arms' mounts, and flushes them.
+    /// Creates the file (never overwriting one), writes the metadata, the attachments, the
+    /// transforms fixed for the run and the scene of the cell, and flushes them.
     pub fn create(path: &Path, plan: &Plan, sources: &RecordSources) -> Result<Arc<Recorder>, RecordError> {
-        let fail = |reason: String| RecordError { path: path.display().to_string(), reason };
+        Recorder::open(Some(path), plan, sources)
+    }
+
+    /// A recorder that writes no file: its messages go only to a live view ([`Recorder::go_live`]).
+    pub fn unrecorded(plan: &Plan, sources: &RecordSources) -> Result<Arc<Recorder>, RecordError> {
+        Recorder::open(None, plan, sources)
+    }
+
+    fn open(path: Option<&Path>, plan: &Plan, sources: &RecordSources) -> Result<Arc<Recorder>, RecordError> {
+        let shown = path.map(|p| p.display().to_string()).unwrap_or_else(|| "(live only)".to_string());
+        let fail = |reason: String| RecordError { path: shown.clone(), reason };
         let context = Context::new();
-        let handle = context.mcap_writer().create_new_buffered_file(path).map_err(|e| fail(e.to_string()))?;
+        let handle = match path {
+            Some(path) => Some(context.mcap_writer().create_new_buffered_file(path).map_err(|e| fail(e.to_string()))?),
+            None => None,
+        };
         let steps = context
             .channel_builder("/steps")
             .message_encoding("json")
             .schema(Schema::new("labflow.StepEvent", "jsonschema", STEP_SCHEMA.as_bytes().to_vec()))
             .build_raw()
             .map_err(|e| fail(e.to_string()))?;
+        let localization = context
+            .channel_builder("/localization")
+            .message_encoding("json")
+            .schema(Schema::new("labflow.Localization", "jsonschema", LOCALIZATION_SCHEMA.as_bytes().to_vec()))
+            .build_raw()
+            .map_err(|e| fail(e.to_string()))?;
         let channels = Channels {
             steps,
+            localization,
             log: context.channel_builder("/log").build(),
             tf: context.channel_builder("/tf").build(),
+            scene: context.channel_builder("/scene").build(),
+            contacts: context.channel_builder("/contacts").build(),
+            uncertainty: context.channel_builder("/localization/uncertainty").build(),
             poses: HashMap::new(),
         };
         let start_ns = sources.start_unix_ns;
@@ -112,7 +180,9 @@ impl Recorder {
             ("start_unix_ns".to_string(), start_ns.to_string()),
             ("labflow".to_string(), env!("CARGO_PKG_VERSION").to_string()),
         ]);
-        handle.write_metadata("labflow", metadata).map_err(|e| fail(e.to_string()))?;
+        if let Some(handle) = &handle {
+            handle.write_metadata("labflow", metadata).map_err(|e| fail(e.to_string()))?;
+        }
         let plan_json = serde_json::to_vec_pretty(plan).map_err(|e| fail(e.to_string()))?;
         let mut attachments = vec![("plan.json".to_string(), "application/json", plan_json)];
         if let Some(text) = &sources.protocol_text {
@@ -124,31 +194,84 @@ impl Recorder {
         for (name, media_type, data) in attachments {
             let attachment =
                 McapAttachment { log_time: start_ns, create_time: start_ns, name, media_type: media_type.to_string(), data: data.into() };
-            handle.attach(&attachment).map_err(|e| fail(e.to_string()))?;
+            if let Some(handle) = &handle {
+                handle.attach(&attachment).map_err(|e| fail(e.to_string()))?;
+            }
         }
-        let mounts: Vec<FrameTransform> = plan
+        let fixed = fixed_transforms(&plan.lab, start_ns);
+        if !fixed.is_empty() {
+            channels.tf.log_with_time(&FrameTransforms { transforms: fixed.clone() }, start_ns);
+        }
+        let scene = scene(&plan.lab, start_ns);
+        channels.scene.log_with_time(&scene, start_ns);
+        if let Some(handle) = &handle {
+            handle.flush().map_err(|e| fail(e.to_string()))?;
+        }
+        let tips = plan
             .lab
             .arms
             .iter()
-            .filter_map(|arm| {
-                let mount = arm.mount.as_ref()?;
-                Some(transform(start_ns, &mount.frame.to_string(), &format!("{}.base", arm.name), &mount.isometry()))
+            .filter_map(|arm| match &arm.tool {
+                Some(Tool::Probe { tip, .. }) => Some((arm.name.clone(), tip.get() / 1000.0)),
+                _ => None,
             })
             .collect();
-        if !mounts.is_empty() {
-            channels.tf.log_with_time(&FrameTransforms { transforms: mounts }, start_ns);
-        }
-        handle.flush().map_err(|e| fail(e.to_string()))?;
         Ok(Arc::new(Recorder {
-            path: path.display().to_string(),
+            path: shown,
             source: plan.source.clone(),
             context,
             start_ns,
-            handle: Mutex::new(Some(handle)),
+            handle: Mutex::new(handle),
             channels: Mutex::new(channels),
             steps: Mutex::new(HashMap::new()),
+            rough: Mutex::new(HashMap::new()),
+            contacts: Mutex::new(0),
+            tips,
+            fixed: (fixed, scene),
+            live: AtomicBool::new(false),
             error: Mutex::new(None),
         }))
+    }
+
+    /// The context every message is logged to: a live server started on it
+    /// ([`crate::live::serve`]) sends each message the file gets.
+    pub fn context(&self) -> &Arc<Context> {
+        &self.context
+    }
+
+    /// From now on the transforms fixed for the run and the scene are sent again at each step's
+    /// end, so a viewer that joins late sees the cell.
+    pub fn go_live(&self) {
+        self.live.store(true, Ordering::Relaxed);
+    }
+
+    fn resend_fixed(&self, channels: &Channels, ns: u64) {
+        let (transforms, scene) = &self.fixed;
+        if !transforms.is_empty() {
+            let transforms = transforms.iter().cloned().map(|mut t| {
+                t.timestamp = Some(timestamp(ns));
+                t
+            });
+            channels.tf.log_with_time(&FrameTransforms { transforms: transforms.collect() }, ns);
+        }
+        let mut scene = scene.clone();
+        for entity in &mut scene.entities {
+            entity.timestamp = Some(timestamp(ns));
+        }
+        channels.scene.log_with_time(&scene, ns);
+    }
+
+    fn localization_record(&self, channels: &Channels, record: &LocalizationRecord) {
+        match serde_json::to_vec(record) {
+            Ok(bytes) => channels.localization.log_with_meta(&bytes, PartialMetadata { log_time: Some(self.nanos(record.time)) }),
+            Err(e) => self.remember(e.to_string()),
+        }
+    }
+
+    fn pose_in_world(&self, channels: &mut Channels, topic: String, ns: u64, pose: &Isometry3<f64>) {
+        let channel = channels.poses.entry(topic.clone()).or_insert_with(|| self.context.channel_builder(topic).build());
+        let message = PoseInFrame { timestamp: Some(timestamp(ns)), frame_id: "world".to_string(), pose: Some(pose_of(pose)) };
+        channel.log_with_time(&message, ns);
     }
 
     /// Closes the file (its summary and footer); says whether any write failed.
@@ -230,6 +353,9 @@ impl RunObserver for Recorder {
                     }
                 }
                 self.step_event(&channels, &event);
+                if self.live.load(Ordering::Relaxed) {
+                    self.resend_fixed(&channels, self.nanos(*time));
+                }
                 drop(channels);
                 self.flush();
             }
@@ -252,14 +378,281 @@ impl RunObserver for Recorder {
                 let transforms = vec![transform(ns, "world", &inst, world_from_inst), transform(ns, "world", &marker, world_from_marker)];
                 channels.tf.log_with_time(&FrameTransforms { transforms }, ns);
                 for (what, pose) in [("inst", world_from_inst), ("marker", world_from_marker)] {
-                    let topic = format!("/localized/{station}/{what}");
-                    let channel = channels.poses.entry(topic.clone()).or_insert_with(|| self.context.channel_builder(topic).build());
-                    let message = PoseInFrame { timestamp: Some(timestamp(ns)), frame_id: "world".to_string(), pose: Some(pose_of(pose)) };
-                    channel.log_with_time(&message, ns);
+                    self.pose_in_world(&mut channels, format!("/localized/{station}/{what}"), ns, pose);
                 }
+            }
+            RunEvent::ToolMoved { time, arm, base_from_tool, .. } => {
+                let ns = self.nanos(*time);
+                let transforms = vec![transform(ns, &format!("{arm}.base"), &format!("{arm}.tool"), base_from_tool)];
+                channels.tf.log_with_time(&FrameTransforms { transforms }, ns);
+            }
+            RunEvent::RoughPose { time, step, station, source, world_from_marker, camera, reprojection_px } => {
+                let ns = self.nanos(*time);
+                if let Ok(mut rough) = self.rough.lock() {
+                    rough.insert(station.clone(), *world_from_marker);
+                }
+                let transforms = vec![transform(ns, "world", &format!("{station}.marker.rough"), world_from_marker)];
+                channels.tf.log_with_time(&FrameTransforms { transforms }, ns);
+                self.pose_in_world(&mut channels, format!("/localized/{station}/rough"), ns, world_from_marker);
+                let (position_m, orientation) = pose_arrays(world_from_marker);
+                let record = LocalizationRecord {
+                    stage: "rough",
+                    time: *time,
+                    step: *step,
+                    station: station.clone(),
+                    source: Some(*source),
+                    camera: camera.clone(),
+                    reprojection_px: *reprojection_px,
+                    position_m,
+                    orientation,
+                    ..LocalizationRecord::default()
+                };
+                self.localization_record(&channels, &record);
+            }
+            RunEvent::Contact { time, station, arm, face, world_point, .. } => {
+                let ns = self.nanos(*time);
+                let number = match self.contacts.lock() {
+                    Ok(mut n) => {
+                        *n += 1;
+                        *n
+                    }
+                    Err(_) => 0,
+                };
+                let size = self.tips.get(arm).copied().unwrap_or(0.002).max(0.001);
+                let update =
+                    SceneUpdate { deletions: Vec::new(), entities: vec![contact_entity(ns, number, station, *face, world_point, size)] };
+                channels.contacts.log_with_time(&update, ns);
+            }
+            RunEvent::FineFit { time, step, station, world_from_inst, world_from_marker, rms_residual_mm, contacts } => {
+                let ns = self.nanos(*time);
+                self.pose_in_world(&mut channels, format!("/localized/{station}/fine"), ns, world_from_inst);
+                let rough = self.rough.lock().ok().and_then(|r| r.get(station).copied());
+                let correction = rough.map(|rough| {
+                    let delta = rough.inverse() * world_from_marker;
+                    (delta.translation.vector.norm(), delta.rotation.angle().to_degrees())
+                });
+                let (position_m, orientation) = pose_arrays(world_from_inst);
+                let record = LocalizationRecord {
+                    stage: "fine",
+                    time: *time,
+                    step: *step,
+                    station: station.clone(),
+                    rms_residual_mm: Some(*rms_residual_mm),
+                    contacts: Some(*contacts),
+                    correction_mm: correction.map(|c| c.0),
+                    correction_deg: correction.map(|c| c.1),
+                    position_m,
+                    orientation,
+                    ..LocalizationRecord::default()
+                };
+                self.localization_record(&channels, &record);
+                let update = SceneUpdate {
+                    deletions: Vec::new(),
+                    entities: uncertainty_entities(ns, station, rough.as_ref(), world_from_marker, *rms_residual_mm),
+                };
+                channels.uncertainty.log_with_time(&update, ns);
             }
         }
     }
+}
+
+/// One record of `/localization`.
+#[derive(Debug, Default, Serialize)]
+struct LocalizationRecord {
+    stage: &'static str,
+    time: f64,
+    step: u32,
+    station: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    source: Option<&'static str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    camera: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    reprojection_px: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rms_residual_mm: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    contacts: Option<usize>,
+    /// How far the fine marker pose is from the rough one: what the rough estimate missed by.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    correction_mm: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    correction_deg: Option<f64>,
+    /// The pose (the rough marker's, or the fine instrument frame's) in `world`: metres, and
+    /// x, y, z, w.
+    position_m: [f64; 3],
+    orientation: [f64; 4],
+}
+
+fn pose_arrays(iso: &Isometry3<f64>) -> ([f64; 3], [f64; 4]) {
+    let t = iso.translation.vector / 1000.0;
+    let q = iso.rotation.coords;
+    ([t.x, t.y, t.z], [q.x, q.y, q.z, q.w])
+}
+
+/// The transforms the lab fixes for the whole run: each arm's mount (`world` or the frame it is
+/// mounted in → `r1.base`), each camera's mount on what carries it (`world` → `top_cam`,
+/// `r1.tool` → `wrist_cam`), and each marker set's markers in their frames (`world` →
+/// `table.3`).
+fn fixed_transforms(lab: &Lab, ns: u64) -> Vec<FrameTransform> {
+    let mounts = lab.arms.iter().filter_map(|arm| {
+        let mount = arm.mount.as_ref()?;
+        Some(transform(ns, &mount.frame.to_string(), &format!("{}.base", arm.name), &mount.isometry()))
+    });
+    let cameras = lab.cameras.iter().filter_map(|camera| {
+        let on = camera.on.as_ref()?;
+        let mount = camera.mount.as_ref().map(|m| m.isometry()).unwrap_or_else(Isometry3::identity);
+        Some(transform(ns, &on.to_string(), &camera.name, &mount))
+    });
+    let markers = lab.markers.iter().flat_map(|set| {
+        set.markers.iter().map(move |(id, pose)| transform(ns, &pose.frame.to_string(), &format!("{}.{id}", set.name), &pose.isometry()))
+    });
+    mounts.chain(cameras).chain(markers).collect()
+}
+
+fn color(r: f64, g: f64, b: f64, a: f64) -> Option<Color> {
+    Some(Color { r, g, b, a })
+}
+
+fn vector(x: f64, y: f64, z: f64) -> Option<Vector3> {
+    Some(Vector3 { x, y, z })
+}
+
+fn label(text: &str, z: f64) -> TextPrimitive {
+    TextPrimitive {
+        pose: Some(pose_of(&Isometry3::translation(0.0, 0.0, z * 1000.0))),
+        billboard: true,
+        font_size: 14.0,
+        scale_invariant: true,
+        color: color(1.0, 1.0, 1.0, 1.0),
+        text: text.to_string(),
+    }
+}
+
+/// The scene of the cell at the start (`/scene`), each entity in the frame it is declared in:
+/// each arm as a column at its base (`r1.base`) and a block at its tool flange (`r1.tool`, so
+/// it moves with the tool's transform), each camera as a small block in its own frame, each
+/// station as a block at its nominal pose with its nest (a plate's footprint at the handover),
+/// each storage as a plate's footprint at its pose. Shapes mark places, not the devices'
+/// geometry, which the lab does not declare.
+fn scene(lab: &Lab, ns: u64) -> SceneUpdate {
+    // A plate's footprint: the first labware that declares one, else an SLAS plate's.
+    let (length, width) =
+        lab.labware.iter().find_map(|l| l.footprint.map(|(a, b)| (a.get() / 1000.0, b.get() / 1000.0))).unwrap_or((0.12776, 0.08548));
+    let entity = |frame: String, id: String, locked: bool| SceneEntity {
+        timestamp: Some(timestamp(ns)),
+        frame_id: frame,
+        id,
+        frame_locked: locked,
+        ..SceneEntity::default()
+    };
+    let mut entities = Vec::new();
+    for arm in &lab.arms {
+        let mut base = entity(format!("{}.base", arm.name), format!("arm/{}", arm.name), true);
+        base.cylinders.push(CylinderPrimitive {
+            pose: Some(pose_of(&Isometry3::translation(0.0, 0.0, -50.0))),
+            size: vector(0.12, 0.12, 0.1),
+            bottom_scale: 1.0,
+            top_scale: 1.0,
+            color: color(0.9, 0.5, 0.1, 0.9),
+        });
+        base.texts.push(label(&arm.name, 0.05));
+        entities.push(base);
+        let mut tool = entity(format!("{}.tool", arm.name), format!("tool/{}", arm.name), true);
+        tool.cubes.push(CubePrimitive {
+            pose: Some(pose_of(&Isometry3::translation(0.0, 0.0, -20.0))),
+            size: vector(0.04, 0.04, 0.04),
+            color: color(0.9, 0.7, 0.2, 0.9),
+        });
+        entities.push(tool);
+    }
+    for camera in lab.cameras.iter().filter(|c| c.on.is_some()) {
+        let mut e = entity(camera.name.clone(), format!("camera/{}", camera.name), true);
+        e.cubes.push(CubePrimitive {
+            pose: Some(pose_of(&Isometry3::identity())),
+            size: vector(0.03, 0.03, 0.05),
+            color: color(0.2, 0.6, 1.0, 0.9),
+        });
+        e.texts.push(label(&camera.name, 0.04));
+        entities.push(e);
+    }
+    for station in &lab.stations {
+        let Some(at) = &station.at else { continue };
+        let world_from_inst = at.isometry();
+        let mut e = entity(at.frame.to_string(), format!("station/{}", station.name), false);
+        e.cubes.push(CubePrimitive {
+            pose: Some(pose_of(&(world_from_inst * Isometry3::translation(0.0, 0.0, -25.0)))),
+            size: vector(0.3, 0.3, 0.05),
+            color: color(0.5, 0.5, 0.55, 0.6),
+        });
+        if let Some(handover) = &station.handover {
+            e.cubes.push(CubePrimitive {
+                pose: Some(pose_of(&(world_from_inst * handover.isometry()))),
+                size: vector(length, width, 0.005),
+                color: color(0.1, 0.8, 0.3, 0.8),
+            });
+        }
+        let mut text = label(&station.name, 0.08);
+        text.pose = Some(pose_of(&(world_from_inst * Isometry3::translation(0.0, 0.0, 80.0))));
+        e.texts.push(text);
+        entities.push(e);
+    }
+    for storage in &lab.storage {
+        let mut e = entity(storage.at.frame.to_string(), format!("storage/{}", storage.name), false);
+        let at = storage.at.isometry();
+        e.cubes.push(CubePrimitive { pose: Some(pose_of(&at)), size: vector(length, width, 0.01), color: color(0.3, 0.4, 0.9, 0.8) });
+        let mut text = label(&storage.name, 0.05);
+        text.pose = Some(pose_of(&(at * Isometry3::translation(0.0, 0.0, 50.0))));
+        e.texts.push(text);
+        entities.push(e);
+    }
+    SceneUpdate { deletions: Vec::new(), entities }
+}
+
+/// A touch contact as a sphere the probe tip's size, in `world`.
+fn contact_entity(ns: u64, number: usize, station: &str, face: usize, point: &Point3<f64>, size: f64) -> SceneEntity {
+    let colors = [color(1.0, 0.2, 0.2, 1.0), color(0.2, 1.0, 0.2, 1.0), color(0.3, 0.5, 1.0, 1.0)];
+    SceneEntity {
+        timestamp: Some(timestamp(ns)),
+        frame_id: "world".to_string(),
+        id: format!("contact/{station}/{number}"),
+        spheres: vec![SpherePrimitive {
+            pose: Some(pose_of(&Isometry3::translation(point.x, point.y, point.z))),
+            size: vector(size, size, size),
+            color: colors.get(face).cloned().flatten(),
+        }],
+        ..SceneEntity::default()
+    }
+}
+
+/// What a localization's uncertainty looks like: a translucent sphere at the rough marker whose
+/// radius is what the rough pose missed by (the distance to the fine one), and one at the fine
+/// marker whose radius is the fit's RMS residual (at least 0.5 mm, so it shows).
+fn uncertainty_entities(ns: u64, station: &str, rough: Option<&Isometry3<f64>>, fine: &Isometry3<f64>, rms_mm: f64) -> Vec<SceneEntity> {
+    let sphere = |at: &Isometry3<f64>, radius_mm: f64, color: Option<Color>| SpherePrimitive {
+        pose: Some(pose_of(&Isometry3::from_parts(at.translation, nalgebra::UnitQuaternion::identity()))),
+        size: vector(radius_mm / 500.0, radius_mm / 500.0, radius_mm / 500.0),
+        color,
+    };
+    let mut spheres = vec![sphere(fine, rms_mm.max(0.5), color(0.2, 1.0, 0.4, 0.5))];
+    let mut texts = vec![label(&format!("{station}: fit RMS {rms_mm:.3} mm"), 0.03)];
+    if let Some(rough) = rough {
+        let missed = (rough.translation.vector - fine.translation.vector).norm();
+        spheres.push(sphere(rough, missed.max(0.5), color(1.0, 0.6, 0.1, 0.25)));
+        texts.push(label(&format!("rough missed by {missed:.1} mm"), 0.05));
+    }
+    for text in &mut texts {
+        let z = text.pose.as_ref().and_then(|p| p.position.as_ref()).map(|p| p.z).unwrap_or(0.0);
+        text.pose = Some(pose_of(&Isometry3::translation(fine.translation.x, fine.translation.y, fine.translation.z + z * 1000.0)));
+    }
+    vec![SceneEntity {
+        timestamp: Some(timestamp(ns)),
+        frame_id: "world".to_string(),
+        id: format!("uncertainty/{station}"),
+        spheres,
+        texts,
+        ..SceneEntity::default()
+    }]
 }
 
 /// One record of `/steps`.
@@ -327,6 +720,13 @@ pub struct Recording {
     pub transforms: Vec<RecordedTransform>,
     /// The stations localized, with the time and the transform to their instrument frame.
     pub localizations: Vec<RecordedTransform>,
+    /// Each localization's rough and fine records (`/localization`), in order.
+    pub localization_records: Vec<RecordedLocalization>,
+    /// Every touch contact (`/contacts`): its entity id and its point in `world`, metres.
+    pub contacts: Vec<(String, [f64; 3])>,
+    /// The scene's entities (`/scene`) as first sent: id, frame, and the position of its first
+    /// shape in that frame, metres.
+    pub scene: Vec<(String, String, [f64; 3])>,
     /// Seconds from the start to the last message.
     pub duration: f64,
     /// Whether the file ended as a closed recording does (its footer read); a recording cut off
@@ -391,6 +791,25 @@ impl RecordedTransform {
         let rotation = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz));
         Isometry3::from_parts(nalgebra::Translation3::new(x * 1000.0, y * 1000.0, z * 1000.0), rotation)
     }
+}
+
+/// A record of `/localization` read back.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct RecordedLocalization {
+    /// `rough` or `fine`.
+    pub stage: String,
+    pub time: f64,
+    pub step: u32,
+    pub station: String,
+    pub source: Option<String>,
+    pub camera: Option<String>,
+    pub reprojection_px: Option<f64>,
+    pub rms_residual_mm: Option<f64>,
+    pub contacts: Option<usize>,
+    pub correction_mm: Option<f64>,
+    pub correction_deg: Option<f64>,
+    pub position_m: [f64; 3],
+    pub orientation: [f64; 4],
 }
 
 #[derive(serde::Deserialize)]
@@ -472,6 +891,30 @@ pub fn read(bytes: &[u8]) -> Result<Recording, String> {
                             open.outcome = event.outcome;
                             open.failure = event.failure;
                             open.reason = event.reason;
+                        }
+                    }
+                    "labflow.Localization" => {
+                        if let Ok(record) = serde_json::from_slice::<RecordedLocalization>(&data) {
+                            recording.localization_records.push(record);
+                        }
+                    }
+                    "foxglove.SceneUpdate" => {
+                        let Ok(update) = SceneUpdate::decode(&data[..]) else { continue };
+                        for entity in update.entities {
+                            let first = entity
+                                .spheres
+                                .first()
+                                .and_then(|s| s.pose)
+                                .or_else(|| entity.cubes.first().and_then(|c| c.pose))
+                                .or_else(|| entity.cylinders.first().and_then(|c| c.pose))
+                                .and_then(|p| p.position)
+                                .map(|p| [p.x, p.y, p.z])
+                                .unwrap_or_default();
+                            if channel.topic == "/contacts" {
+                                recording.contacts.push((entity.id, first));
+                            } else if channel.topic == "/scene" && !recording.scene.iter().any(|(id, _, _)| *id == entity.id) {
+                                recording.scene.push((entity.id, entity.frame_id, first));
+                            }
                         }
                     }
                     "foxglove.Log" => {

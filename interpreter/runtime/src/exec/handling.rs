@@ -1,6 +1,7 @@
 //! Handling: moving an arm's tool to a pose in `world` (levelled for a 4-axis arm, the reach it
 //! used kept), and picking and placing (approach from above, grip or release, retreat).
 
+use super::observe::RunEvent;
 use super::trace::touch;
 use super::{ExecError, Executor};
 use labflow_check::claims::Access;
@@ -30,10 +31,14 @@ impl Executor<'_> {
         device.move_to(&target, speed).await?;
         let now = device.current_pose().await.unwrap_or(target);
         touch(Access::Write, || Resource::Arm(arm.to_string()));
-        let mut state = self.state();
-        state.tool.insert(arm.to_string(), now);
-        let used = state.reach_used.entry(arm.to_string()).or_insert(0.0);
-        *used = used.max(share);
+        let step = {
+            let mut state = self.state();
+            state.tool.insert(arm.to_string(), now);
+            let used = state.reach_used.entry(arm.to_string()).or_insert(0.0);
+            *used = used.max(share);
+            state.last_started.unwrap_or(0)
+        };
+        self.observe(|| RunEvent::ToolMoved { time: self.now(), step, arm: arm.to_string(), base_from_tool: now });
         Ok(())
     }
 
