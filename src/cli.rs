@@ -107,6 +107,17 @@ enum Command {
         /// Record the run to this MCAP file (Foxglove's schemas; read it with `labflow inspect`).
         #[arg(long, value_name = "PATH")]
         record: Option<PathBuf>,
+        /// Serve the run to Foxglove over its WebSocket protocol on 127.0.0.1 while it runs,
+        /// played at `--speed` times real time.
+        #[arg(long)]
+        live: bool,
+        /// The port `--live` serves on.
+        #[arg(long, value_name = "PORT", default_value_t = labflow_runtime::live::DEFAULT_PORT, requires = "live")]
+        live_port: u16,
+        /// With `--live`, play the run this many times faster than real time (its virtual
+        /// clock held to the wall clock).
+        #[arg(long, value_name = "N", default_value_t = 1.0, requires = "live")]
+        speed: f64,
         /// How the simulated cameras see: `model` (noise over the truth, fast) or `rendered`
         /// (each frame rendered through the camera model and read by the OpenCV pipeline).
         #[arg(long, value_enum, default_value_t = VisionMode::Model)]
@@ -171,6 +182,12 @@ enum Command {
         /// Record nothing.
         #[arg(long)]
         no_record: bool,
+        /// Serve the run to Foxglove over its WebSocket protocol on 127.0.0.1 while it runs.
+        #[arg(long)]
+        live: bool,
+        /// The port `--live` serves on.
+        #[arg(long, value_name = "PORT", default_value_t = labflow_runtime::live::DEFAULT_PORT, requires = "live")]
+        live_port: u16,
         /// How to print the result.
         #[arg(long, value_enum, default_value_t = Format::Human)]
         format: Format,
@@ -341,6 +358,9 @@ fn run() -> i32 {
             touch_noise,
             no_timeline,
             record,
+            live,
+            live_port,
+            speed,
             vision,
             format,
             allow_unchecked,
@@ -357,6 +377,7 @@ fn run() -> i32 {
                 touch_noise,
                 timeline: !no_timeline,
                 record,
+                live: live.then_some((live_port, speed)),
                 rendered: vision == VisionMode::Rendered,
                 format,
                 allow_unchecked,
@@ -366,7 +387,7 @@ fn run() -> i32 {
         #[cfg(feature = "runtime")]
         Command::Simulate { file, cell, speed, object, seed } => crate::cells::simulate(&file, &cell, speed, object, seed, style),
         #[cfg(feature = "runtime")]
-        Command::Run { file, cell, protocol, params, yes, seed, simulated_speed, record, no_record, format } => {
+        Command::Run { file, cell, protocol, params, yes, seed, simulated_speed, record, no_record, live, live_port, format } => {
             let request = crate::run::RunRequest {
                 protocol,
                 params,
@@ -374,6 +395,7 @@ fn run() -> i32 {
                 seed,
                 simulated_speed,
                 record: (!no_record).then_some(record),
+                live: live.then_some(live_port),
                 json: format == Format::Json,
             };
             crate::run::run(&file, &cell, request, style)
@@ -447,6 +469,8 @@ struct DryRunRequest {
     touch_noise: Option<f64>,
     timeline: bool,
     record: Option<PathBuf>,
+    /// `--live`: the port, and the speed to play at.
+    live: Option<(u16, f64)>,
     rendered: bool,
     format: Format,
     allow_unchecked: bool,
@@ -584,26 +608,48 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
             }
         }
     }
-    if request.record.is_some() && request.runs > 1 {
-        errln!("error: --record records one run; leave out --runs");
+    if (request.record.is_some() || request.live.is_some()) && request.runs > 1 {
+        errln!("error: --record and --live take one run; leave out --runs");
         return EXIT_USAGE;
     }
     if request.runs == 1 {
         options.interruptible = true;
-        let recorder = match &request.record {
-            Some(path) => match crate::recording::start(path, &plan, "dry-run", file, None) {
-                Ok(recorder) => {
-                    options.exec.observer = Some(labflow_runtime::exec::observe::Observer(recorder.clone()));
-                    Some(recorder)
+        let recorder = match (&request.record, request.live) {
+            (Some(path), _) => crate::recording::start(path, &plan, "dry-run", file, None).map(Some),
+            (None, Some(_)) => crate::recording::start_unrecorded(&plan, "dry-run", file).map(Some),
+            (None, None) => Ok(None),
+        };
+        let recorder = match recorder {
+            Ok(recorder) => recorder,
+            Err(e) => {
+                errln!("error: {e}");
+                return EXIT_USAGE;
+            }
+        };
+        let live = match (&recorder, request.live) {
+            (Some(recorder), Some((port, speed))) => match crate::recording::serve(recorder, port) {
+                Ok(server) => {
+                    errln!("  played at {speed} times real time");
+                    Some(server)
                 }
                 Err(e) => {
                     errln!("error: {e}");
                     return EXIT_USAGE;
                 }
             },
-            None => None,
+            _ => None,
         };
+        if let Some(recorder) = &recorder {
+            let observer: std::sync::Arc<dyn labflow_runtime::exec::observe::RunObserver> = match request.live {
+                Some((_, speed)) => std::sync::Arc::new(labflow_runtime::live::Paced::new(recorder.clone(), speed)),
+                None => recorder.clone(),
+            };
+            options.exec.observer = Some(labflow_runtime::exec::observe::Observer(observer));
+        }
         let result = dryrun::dry_run(&plan, &options);
+        if let Some(live) = live {
+            live.stop();
+        }
         if let Some(recorder) = recorder {
             if let Err(e) = crate::recording::finish(&recorder) {
                 errln!("error: {e}");

@@ -1,8 +1,10 @@
-//! Recordings on the command line: where `run` and `dry-run --record` write their MCAP file, and
-//! `labflow inspect`, which prints one back. The recorder itself is `labflow_runtime::record`.
+//! Recordings on the command line: where `run` and `dry-run --record` write their MCAP file,
+//! `--live` (the same messages served to Foxglove), and `labflow inspect`, which prints one
+//! back. The recorder itself is `labflow_runtime::record`, the live server `labflow_runtime::live`.
 
 use crate::output::{errln, out, outln};
 use labflow_check::plan::Plan;
+use labflow_runtime::live::{self, LiveServer};
 use labflow_runtime::record::{self, RecordSources, Recorder, Recording};
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
@@ -14,10 +16,7 @@ pub fn start(path: &Path, plan: &Plan, command: &str, protocol: &Path, cell: Opt
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| format!("recording {}: {e}", path.display()))?;
     }
-    let start_unix_ns = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
-        .unwrap_or(0);
+    let start_unix_ns = now_unix_ns();
     let cell = match cell {
         Some(cell) => {
             let text = std::fs::read_to_string(cell).map_err(|e| format!("{}: {e}", cell.display()))?;
@@ -31,6 +30,28 @@ pub fn start(path: &Path, plan: &Plan, command: &str, protocol: &Path, cell: Opt
     let recorder = Recorder::create(path, plan, &sources).map_err(|e| e.to_string())?;
     errln!("recording to {}", path.display());
     Ok(recorder)
+}
+
+/// A recorder that writes no file, for `dry-run --live` without `--record`.
+pub fn start_unrecorded(plan: &Plan, command: &str, protocol: &Path) -> Result<Arc<Recorder>, String> {
+    let sources = RecordSources {
+        command: command.to_string(),
+        protocol_text: std::fs::read_to_string(protocol).ok(),
+        cell: None,
+        start_unix_ns: now_unix_ns(),
+    };
+    Recorder::unrecorded(plan, &sources).map_err(|e| e.to_string())
+}
+
+/// Serves a recorder's messages live (`--live`) and says where on standard error.
+pub fn serve(recorder: &Recorder, port: u16) -> Result<LiveServer, String> {
+    let server = live::serve(recorder, port).map_err(|e| e.to_string())?;
+    errln!("live: open {} in Foxglove (Open connection, Foxglove WebSocket)", server.url());
+    Ok(server)
+}
+
+fn now_unix_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)).unwrap_or(0)
 }
 
 /// Closes a recording.
@@ -134,6 +155,14 @@ pub fn render(recording: &Recording) -> String {
         let [x, y, z] = l.translation.map(|m| m * 1000.0);
         let _ = writeln!(out, "localized {} at {}: ({x:.1}, {y:.1}, {z:.1}) mm in {}", l.child, crate::dry_run::clock(l.time), l.parent);
     }
+    for fine in recording.localization_records.iter().filter(|r| r.stage == "fine") {
+        let rms = fine.rms_residual_mm.unwrap_or(f64::NAN);
+        let missed = fine.correction_mm.map(|c| format!(", the rough pose {c:.2} mm off")).unwrap_or_default();
+        let contacts = fine.contacts.unwrap_or(0);
+        let _ = writeln!(out, "  {} touched at {contacts} points: fit RMS {rms:.3} mm{missed}", fine.station);
+    }
+    let tools = recording.transforms.iter().filter(|t| t.child.ends_with(".tool")).count();
+    let _ = writeln!(out, "tool poses: {tools}, touch contacts: {}, scene entities: {}", recording.contacts.len(), recording.scene.len());
     let _ = writeln!(out, "logs: {}", recording.logs.len());
     if !recording.complete {
         let why = recording.cut.as_deref().map(|c| format!(" ({c})")).unwrap_or_default();

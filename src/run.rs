@@ -36,6 +36,8 @@ pub struct RunRequest {
     /// Where to record: `None` records nothing, `Some(None)` the default path
     /// ([`crate::recording::default_path`]).
     pub record: Option<Option<std::path::PathBuf>>,
+    /// `--live`: the port to serve the run on.
+    pub live: Option<u16>,
     pub json: bool,
 }
 
@@ -147,7 +149,25 @@ pub fn run(file: &Path, cell: &Path, request: RunRequest, style: Style) -> i32 {
                     }
                 }
             }
+            None if request.live.is_some() => match crate::recording::start_unrecorded(&plan, "run", file) {
+                Ok(recorder) => Some(recorder),
+                Err(e) => {
+                    errln!("error: {e}; the run did not start");
+                    return EXIT_USAGE;
+                }
+            },
             None => None,
+        };
+        // A real run plays at its own pace: `--live` only serves it.
+        let live = match (&recorder, request.live) {
+            (Some(recorder), Some(port)) => match crate::recording::serve(recorder, port) {
+                Ok(server) => Some(server),
+                Err(e) => {
+                    errln!("error: {e}; the run did not start");
+                    return EXIT_USAGE;
+                }
+            },
+            _ => None,
         };
         let observer = recorder.clone().map(|r| labflow_runtime::exec::observe::Observer(r));
         let options = ExecOptions { cancel: Some(cancel.clone()), observer, ..ExecOptions::default() };
@@ -155,6 +175,9 @@ pub fn run(file: &Path, cell: &Path, request: RunRequest, style: Style) -> i32 {
         let result = cell.run(&plan, options).await;
         if let Some(printer) = printer {
             printer.abort();
+        }
+        if let Some(live) = live {
+            live.stop();
         }
         if let Some(recorder) = &recorder {
             if let Err(e) = crate::recording::finish(recorder) {

@@ -463,3 +463,57 @@ fn a_folder_camera_feeds_the_real_detection_and_the_arm_goes_where_its_frames_sa
     let after = String::from_utf8_lossy(&after.stdout);
     assert!(after.contains("flange (0.00, -450.00, 150.00) mm"), "{after}");
 }
+
+#[test]
+fn a_runs_recording_shows_the_cell_and_the_arm_where_the_protocol_sent_it() {
+    use labflow_runtime::record;
+    let sim = simulated("run-record", "20");
+    let path = sim.dir.join("run.mcap");
+    let run = Command::new(LABFLOW)
+        .args(["run", PROTOCOL, "--cell"])
+        .arg(&sim.cell)
+        .args(["--yes", "--format", "json", "--param", "targets=1", "--record"])
+        .arg(&path)
+        .output()
+        .expect("runs");
+    assert!(run.status.success(), "{}\n{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
+    let recording = record::read(&std::fs::read(&path).expect("recorded")).expect("an MCAP file");
+    assert!(recording.complete);
+    let topics: Vec<(&str, &str)> = recording.channels.iter().map(|c| (c.topic.as_str(), c.schema.as_str())).collect();
+    for expected in
+        [("/steps", "labflow.StepEvent"), ("/tf", "foxglove.FrameTransforms"), ("/scene", "foxglove.SceneUpdate"), ("/log", "foxglove.Log")]
+    {
+        assert!(topics.contains(&expected), "{expected:?} in {topics:?}");
+    }
+    let near = |a: [f64; 3], b: [f64; 3]| a.iter().zip(b).all(|(a, b)| (a - b).abs() < 1e-6);
+    // The lab mounts the UR at the world's origin; its markers stand where the lab says.
+    let tf = |child: &'static str| recording.transforms.iter().filter(move |t| t.child == child);
+    let base = tf("ur.base").next().expect("the arm's mount");
+    assert_eq!((base.parent.as_str(), base.time), ("world", 0.0));
+    assert!(near(base.translation, [0.0, 0.0, 0.0]) && (base.rotation[3].abs() - 1.0).abs() < 1e-9, "{base:?}");
+    let marker = tf("ws.2").next().expect("a landmark");
+    assert!(near(marker.translation, [0.2, 0.55, 0.0]), "{marker:?}");
+    // z turned by 90 degrees: (0, 0, sin 45°, cos 45°).
+    let half = std::f64::consts::FRAC_1_SQRT_2;
+    assert!(marker.rotation.iter().zip([0.0, 0.0, half, half]).all(|(a, b)| (a - b).abs() < 1e-9), "{marker:?}");
+    // The tool as the controller reported it after each motion: first at `home`, last 50 mm
+    // above the destination, where a place retreats to; turned half a turn about x.
+    let tool: Vec<_> = tf("ur.tool").collect();
+    assert!(tool.len() >= 6, "home, and above, at and above the pick and the place: {tool:?}");
+    assert!(tool.iter().all(|t| t.parent == "ur.base"));
+    assert!(tool.windows(2).all(|w| w[0].time <= w[1].time), "in the run's order");
+    let (first, last) = (tool[0], tool[tool.len() - 1]);
+    assert!(near(first.translation, [0.3, 0.0, 0.4]), "{first:?}");
+    assert!(near(last.translation, [0.0, -0.45, 0.15]), "{last:?}");
+    for t in [first, last] {
+        assert!((t.rotation[0].abs() - 1.0).abs() < 1e-6, "roll 180 deg: {t:?}");
+    }
+    // The run's clock: every tool pose lies within the run's steps.
+    let end = recording.steps.iter().filter_map(|s| s.end).fold(0.0, f64::max);
+    assert!(first.time > 0.0 && last.time <= end + 1e-9, "{first:?} {last:?} within 0..{end}");
+    // The scene: the arm at its base, and nothing the scanner cell does not have.
+    let ids: Vec<&str> = recording.scene.iter().map(|(id, _, _)| id.as_str()).collect();
+    assert!(recording.scene.iter().any(|(id, frame, _)| id == "arm/ur" && frame == "ur.base"), "{ids:?}");
+    assert!(recording.scene.iter().any(|(id, frame, _)| id == "tool/ur" && frame == "ur.tool"), "{ids:?}");
+    assert!(recording.contacts.is_empty() && recording.localization_records.is_empty(), "the scanner cell touches nothing");
+}
