@@ -31,10 +31,14 @@ impl Executor<'_> {
         device.move_to(&target, speed).await?;
         let now = device.current_pose().await.unwrap_or(target);
         touch(Access::Write, || Resource::Arm(arm.to_string()));
-        let mut state = self.state();
-        state.tool.insert(arm.to_string(), now);
-        let used = state.reach_used.entry(arm.to_string()).or_insert(0.0);
-        *used = used.max(share);
+        let step = {
+            let mut state = self.state();
+            state.tool.insert(arm.to_string(), now);
+            let used = state.reach_used.entry(arm.to_string()).or_insert(0.0);
+            *used = used.max(share);
+            state.last_started.unwrap_or(0)
+        };
+        self.observe(|| RunEvent::ToolMoved { time: self.now(), step, arm: arm.to_string(), base_from_tool: now });
         Ok(())
     }
 
