@@ -5,7 +5,7 @@ CARGO ?= cargo
 LABFLOW := target/release/labflow
 EXAMPLES := protocols/cmc.lab protocols/qr_sort.lab protocols/scanner_pick.lab
 
-.PHONY: all deps build demo test unit lint lean editor bench fuzz soundness clean
+.PHONY: all deps build demo test unit lint lean editor bench fuzz soundness soak-resume clean
 
 all: build
 
@@ -53,6 +53,11 @@ lean:
 
 bench: deps
 	$(CARGO) bench --workspace --locked
+
+# Journals at length: dry-runs of the examples killed with SIGKILL at 1,000 seeded random moments
+# each, resumed, and held to an uninterrupted run (`make test` kills at 8). About an hour.
+soak-resume: deps
+	LABFLOW_KILL_POINTS=1000 $(CARGO) test --release --locked --test resume -- --nocapture
 
 # The differential soundness test at length: 100,000 generated programs (`make test` runs 3,000).
 # SEED picks the first seed.

@@ -17,7 +17,7 @@ pub const EXIT_USAGE: i32 = 2;
 
 #[derive(Parser)]
 #[command(name = "labflow", version, about = "Check, plan and run robotic lab protocols written in the Lab language")]
-struct Cli {
+pub(crate) struct Cli {
     #[command(subcommand)]
     command: Command,
     /// When to colour the output.
@@ -104,9 +104,13 @@ enum Command {
         /// Leave out the timeline.
         #[arg(long)]
         no_timeline: bool,
-        /// Record the run to this MCAP file (Foxglove's schemas; read it with `labflow inspect`).
+        /// Record the run to this MCAP file (Foxglove's schemas; read it with `labflow inspect`),
+        /// and journal it beside (`PATH` with `.journal`).
         #[arg(long, value_name = "PATH")]
         record: Option<PathBuf>,
+        /// Journal the run to this file: `labflow resume PATH` goes on from it after a crash.
+        #[arg(long, value_name = "PATH")]
+        journal: Option<PathBuf>,
         /// How the simulated cameras see: `model` (noise over the truth, fast) or `rendered`
         /// (each frame rendered through the camera model and read by the OpenCV pipeline).
         #[arg(long, value_enum, default_value_t = VisionMode::Model)]
@@ -168,12 +172,27 @@ enum Command {
         /// the cell file.
         #[arg(long, value_name = "PATH", conflicts_with = "no_record")]
         record: Option<PathBuf>,
-        /// Record nothing.
+        /// Record nothing (the run is still journaled).
         #[arg(long)]
         no_record: bool,
+        /// Journal the run to this file instead of beside its recording.
+        #[arg(long, value_name = "PATH")]
+        journal: Option<PathBuf>,
         /// How to print the result.
         #[arg(long, value_enum, default_value_t = Format::Human)]
         format: Format,
+    },
+    #[cfg(feature = "runtime")]
+    /// Go on with a run that stopped (a crash, a power cut, Ctrl-C, a failure) from its journal:
+    /// steps done are never sent again, failures are handled as they were, and a step that began
+    /// but never ended is settled against the devices (or by asking) before anything moves.
+    Resume {
+        /// The run's journal (`runs/<protocol>-<time>.journal`), or its recording beside it.
+        run: PathBuf,
+        /// What a step in doubt that no device can settle (an instrument's action) is taken
+        /// for: `ask` (on a terminal; elsewhere the resume stops there), `done`, `again`.
+        #[arg(long, value_enum, default_value_t = crate::journaling::InDoubt::Ask)]
+        in_doubt: crate::journaling::InDoubt,
     },
     #[cfg(feature = "runtime")]
     /// Summarize a recording (`run`, `dry-run --record`): steps with their outcomes and
@@ -315,6 +334,24 @@ fn run() -> i32 {
             return if error.use_stderr() { EXIT_USAGE } else { EXIT_OK };
         }
     };
+    dispatch(cli, None)
+}
+
+/// The run a command goes on with, for `labflow resume`.
+#[cfg(feature = "runtime")]
+pub(crate) type Resume = Option<crate::journaling::Resuming>;
+#[cfg(not(feature = "runtime"))]
+pub(crate) type Resume = Option<std::convert::Infallible>;
+
+/// A command line parsed again from a journal, to resume.
+pub(crate) fn parse_again(args: &[String]) -> Result<Cli, String> {
+    Cli::try_parse_from(std::iter::once("labflow".to_string()).chain(args.iter().cloned())).map_err(|e| e.to_string())
+}
+
+/// Runs a parsed command line; `resume` is the journal of the run it goes on with.
+pub(crate) fn dispatch(cli: Cli, resume: Resume) -> i32 {
+    #[cfg(not(feature = "runtime"))]
+    let _ = resume;
     let color = match cli.color {
         ColorChoice::Always => true,
         ColorChoice::Never => false,
@@ -341,10 +378,12 @@ fn run() -> i32 {
             touch_noise,
             no_timeline,
             record,
+            journal,
             vision,
             format,
             allow_unchecked,
         } => {
+            let journal = crate::journaling::JournalMode::of(journal, record.as_deref(), resume);
             let request = DryRunRequest {
                 protocol,
                 params,
@@ -357,6 +396,7 @@ fn run() -> i32 {
                 touch_noise,
                 timeline: !no_timeline,
                 record,
+                journal,
                 rendered: vision == VisionMode::Rendered,
                 format,
                 allow_unchecked,
@@ -366,8 +406,13 @@ fn run() -> i32 {
         #[cfg(feature = "runtime")]
         Command::Simulate { file, cell, speed, object, seed } => crate::cells::simulate(&file, &cell, speed, object, seed, style),
         #[cfg(feature = "runtime")]
-        Command::Run { file, cell, protocol, params, yes, seed, simulated_speed, record, no_record, format } => {
+        Command::Run { file, cell, protocol, params, yes, seed, simulated_speed, record, no_record, journal, format } => {
+            let journal = match resume {
+                Some(resuming) => crate::journaling::JournalMode::Resume(Box::new(resuming)),
+                None => crate::journaling::JournalMode::Create(journal),
+            };
             let request = crate::run::RunRequest {
+                journal,
                 protocol,
                 params,
                 yes,
@@ -378,6 +423,8 @@ fn run() -> i32 {
             };
             crate::run::run(&file, &cell, request, style)
         }
+        #[cfg(feature = "runtime")]
+        Command::Resume { run, in_doubt } => crate::journaling::resume(&run, in_doubt),
         #[cfg(feature = "runtime")]
         Command::Inspect { recording, format } => crate::recording::inspect(&recording, format == Format::Json),
         #[cfg(feature = "runtime")]
@@ -447,6 +494,7 @@ struct DryRunRequest {
     touch_noise: Option<f64>,
     timeline: bool,
     record: Option<PathBuf>,
+    journal: crate::journaling::JournalMode,
     rendered: bool,
     format: Format,
     allow_unchecked: bool,
@@ -530,9 +578,13 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
     }
     let plan_request =
         PlanRequest { protocol: request.protocol.as_deref(), params: &request.params, allow_unchecked: request.allow_unchecked };
-    let plan = match checked_plan(file, &plan_request, &pairs, style, "nothing was run") {
-        Ok((_, plan)) => plan,
-        Err(code) => return code,
+    // A resumed run goes on with the plan it began with, whatever the file says now.
+    let plan = match request.journal.plan() {
+        Some(plan) => plan.clone(),
+        None => match checked_plan(file, &plan_request, &pairs, style, "nothing was run") {
+            Ok((_, plan)) => plan,
+            Err(code) => return code,
+        },
     };
     if request.runs == 0 {
         errln!("error: --runs must be at least 1");
@@ -588,9 +640,29 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
         errln!("error: --record records one run; leave out --runs");
         return EXIT_USAGE;
     }
+    if matches!(&request.journal, crate::journaling::JournalMode::Create(Some(_))) && request.runs > 1 {
+        errln!("error: --journal journals one run; leave out --runs");
+        return EXIT_USAGE;
+    }
     if request.runs == 1 {
         options.interruptible = true;
-        let recorder = match &request.record {
+        // The simulated cell lives in this process: a resume simulates the steps done again.
+        match request.journal.open(&plan, None, true) {
+            Ok((journal, ask)) => {
+                options.exec.journal = journal;
+                options.exec.ask = ask;
+            }
+            Err(e) => {
+                errln!("error: {e}; nothing was run");
+                return EXIT_USAGE;
+            }
+        }
+        // A resumed run records beside the recording of the run before.
+        let record = match &request.record {
+            Some(path) if request.journal.resuming() => Some(crate::journaling::free_beside(path)),
+            other => other.clone(),
+        };
+        let recorder = match &record {
             Some(path) => match crate::recording::start(path, &plan, "dry-run", file, None) {
                 Ok(recorder) => {
                     options.exec.observer = Some(labflow_runtime::exec::observe::Observer(recorder.clone()));

@@ -14,6 +14,8 @@ pub mod cli;
 pub mod diff;
 #[cfg(feature = "runtime")]
 pub mod dry_run;
+#[cfg(feature = "runtime")]
+pub mod journaling;
 pub mod lsp;
 pub mod output;
 pub mod plan_text;

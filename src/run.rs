@@ -36,6 +36,9 @@ pub struct RunRequest {
     /// Where to record: `None` records nothing, `Some(None)` the default path
     /// ([`crate::recording::default_path`]).
     pub record: Option<Option<std::path::PathBuf>>,
+    /// Where to journal (beside the recording by default, even when nothing is recorded), or
+    /// the journal of the run this one resumes.
+    pub journal: crate::journaling::JournalMode,
     pub json: bool,
 }
 
@@ -71,9 +74,13 @@ pub fn run(file: &Path, cell: &Path, request: RunRequest, style: Style) -> i32 {
         }
     };
     let plan_request = PlanRequest { protocol: request.protocol.as_deref(), params: &request.params, allow_unchecked: false };
-    let plan = match checked_plan(file, &plan_request, &pairs, style, "nothing moved") {
-        Ok((_, plan)) => plan,
-        Err(code) => return code,
+    // A resumed run goes on with the plan it began with, whatever the file says now.
+    let plan = match request.journal.plan() {
+        Some(plan) => plan.clone(),
+        None => match checked_plan(file, &plan_request, &pairs, style, "nothing moved") {
+            Ok((_, plan)) => plan,
+            Err(code) => return code,
+        },
     };
     let cell_file = match crate::cells::read_cell(cell, &plan.lab) {
         Ok(c) => c,
@@ -136,9 +143,20 @@ pub fn run(file: &Path, cell: &Path, request: RunRequest, style: Style) -> i32 {
             errln!("error: {device}: {error}; the run did not start, and every device was stopped");
             return EXIT_ERRORS;
         }
-        let recorder = match &request.record {
+        let default = crate::recording::default_path(cell_path, &plan.protocol);
+        let recording = request.record.as_ref().map(|path| path.clone().unwrap_or_else(|| default.clone()));
+        // Real devices keep their state: a resume never sends a step done again.
+        let journal_path = labflow_runtime::journal::beside(recording.as_ref().unwrap_or(&default));
+        let (journal, ask) = match request.journal.open(&plan, Some(journal_path), false) {
+            Ok(opened) => opened,
+            Err(e) => {
+                errln!("error: {e}; the run did not start");
+                return EXIT_USAGE;
+            }
+        };
+        let recorder = match &recording {
             Some(path) => {
-                let path = path.clone().unwrap_or_else(|| crate::recording::default_path(cell_path, &plan.protocol));
+                let path = crate::journaling::free_beside(path);
                 match crate::recording::start(&path, &plan, "run", file, Some(cell_path)) {
                     Ok(recorder) => Some(recorder),
                     Err(e) => {
@@ -150,7 +168,7 @@ pub fn run(file: &Path, cell: &Path, request: RunRequest, style: Style) -> i32 {
             None => None,
         };
         let observer = recorder.clone().map(|r| labflow_runtime::exec::observe::Observer(r));
-        let options = ExecOptions { cancel: Some(cancel.clone()), observer, ..ExecOptions::default() };
+        let options = ExecOptions { cancel: Some(cancel.clone()), observer, journal, ask, ..ExecOptions::default() };
         let printer = (!request.json).then(|| tokio::spawn(progress(plan.clone(), cell.progress())));
         let result = cell.run(&plan, options).await;
         if let Some(printer) = printer {

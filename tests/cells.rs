@@ -463,3 +463,61 @@ fn a_folder_camera_feeds_the_real_detection_and_the_arm_goes_where_its_frames_sa
     let after = String::from_utf8_lossy(&after.stdout);
     assert!(after.contains("flange (0.00, -450.00, 150.00) mm"), "{after}");
 }
+
+/// The step runs a journal says are done, each with how many times.
+fn journal_done(path: &std::path::Path) -> std::collections::BTreeMap<(u32, u64), usize> {
+    let mut done = std::collections::BTreeMap::new();
+    for record in labflow_runtime::journal::read(path).expect("a journal").records {
+        if let labflow_runtime::journal::Record::Done { step, occurrence, .. } = record {
+            *done.entry((step, occurrence)).or_insert(0) += 1;
+        }
+    }
+    done
+}
+
+#[test]
+fn a_run_killed_mid_way_resumes_on_the_controllers_without_repeating_a_step() {
+    let sim = simulated("resume", "20");
+    let args = |journal: &std::path::Path| {
+        let mut args: Vec<std::ffi::OsString> = ["run", PROTOCOL, "--cell"].map(Into::into).to_vec();
+        args.push(sim.cell.clone().into());
+        args.extend(["--yes", "--no-record", "--format", "json", "--param", "targets=2", "--journal"].map(Into::into));
+        args.push(journal.into());
+        args
+    };
+    // An uninterrupted run: the step runs it does.
+    let full_journal = sim.dir.join("full.journal");
+    let started = Instant::now();
+    let full = Command::new(LABFLOW).args(args(&full_journal)).output().expect("runs");
+    let took = started.elapsed();
+    assert!(full.status.success(), "{}", String::from_utf8_lossy(&full.stderr));
+    let full_done = journal_done(&full_journal);
+    assert!(full_done.values().all(|n| *n == 1) && full_done.len() > 10, "{full_done:?}");
+
+    // Killed with SIGKILL at moments through the run, each resumed.
+    for (point, fraction) in [(0, 0.35), (1, 0.7)] {
+        let journal = sim.dir.join(format!("killed-{point}.journal"));
+        let mut child =
+            Running(Command::new(LABFLOW).args(args(&journal)).stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("starts"));
+        std::thread::sleep(took.mul_f64(fraction));
+        let killed = child.0.try_wait().expect("waits").is_none();
+        let _ = child.0.kill();
+        let _ = child.0.wait();
+        let before = journal_done(&journal).len();
+        let resumed = Command::new(LABFLOW).args(["resume"]).arg(&journal).output().expect("resumes");
+        let err = String::from_utf8_lossy(&resumed.stderr).to_string();
+        assert!(resumed.status.success(), "point {point}: {err}");
+        if killed {
+            assert!(err.contains(&format!("{before} step run(s) done before are not repeated")), "point {point}: {err}");
+            let report = json(&resumed.stdout);
+            assert_eq!(report["success"], true, "point {point}: {err}");
+        }
+        let done = journal_done(&journal);
+        let repeated: Vec<_> = done.iter().filter(|(_, n)| **n > 1).collect();
+        assert!(repeated.is_empty(), "point {point}: done twice: {repeated:?}\n{err}");
+        let logs = if killed { json(&resumed.stdout)["run"]["logs"].to_string() } else { String::new() };
+        assert_eq!(done.keys().collect::<Vec<_>>(), full_done.keys().collect::<Vec<_>>(), "point {point}: {err}\n{logs}");
+        // Wherever it was killed, the arm ends where the protocol leaves it.
+        assert!(devices(&sim.cell).contains("flange (0.00, -450.00, 150.00) mm"), "point {point}");
+    }
+}

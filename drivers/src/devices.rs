@@ -26,6 +26,8 @@ pub struct Devices {
     pub homographies: BTreeMap<String, Matrix3<f64>>,
     /// Told what each step is about to do (the simulated lab's; a real cell has none).
     pub monitor: Option<Arc<dyn Monitor>>,
+    /// A cell's real devices, switched to replay on a resume (see [`crate::traits::Replay`]).
+    pub replay: Option<Arc<dyn crate::traits::Replay>>,
 }
 
 impl Devices {

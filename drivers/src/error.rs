@@ -62,6 +62,21 @@ pub enum DeviceFailure {
 }
 
 impl DeviceFailure {
+    pub const ALL: [DeviceFailure; 7] = [
+        DeviceFailure::MarkerNotSeen,
+        DeviceFailure::NoContact,
+        DeviceFailure::QrUnreadable,
+        DeviceFailure::GraspLost,
+        DeviceFailure::Instrument,
+        DeviceFailure::Navigation,
+        DeviceFailure::Disconnected,
+    ];
+
+    /// The failure a [`DeviceFailure::name`] names.
+    pub fn from_name(name: &str) -> Option<DeviceFailure> {
+        DeviceFailure::ALL.into_iter().find(|f| f.name() == name)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             DeviceFailure::MarkerNotSeen => "marker-not-seen",

@@ -148,6 +148,15 @@ pub enum Intent {
     Localize { station: String, step: u32 },
 }
 
+/// Lets a resumed run bring the simulated world back to where it was without sending anything
+/// to a real device: while a device replays, its real driver answers every command at once,
+/// having sent nothing, and the simulated world follows as if it had been done.
+pub trait Replay: Send + Sync {
+    /// Starts (`on`) or ends a replay of the real devices of `device` (an arm, with its gripper;
+    /// a base; a station's instrument).
+    fn replaying(&self, device: &str, on: bool);
+}
+
 /// An observer of a run's intents. It only records: it never changes what a device does or how
 /// long it takes. A real cell has none; the simulated lab has one, which compares each intent
 /// with its world and records every breach of what `labflow check` proves.

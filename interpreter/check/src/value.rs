@@ -13,7 +13,7 @@ use nalgebra::{Isometry3, Point3};
 /// A pose at run time (the executor's values, and poses inside script functions): an isometry in
 /// millimetres and the frame it is in, when it has one. Before the run, poses are
 /// [`crate::model::Pose`]s: numbers in their units, as written.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FramedPose {
     pub pose: Isometry3<f64>,
     pub frame: Option<Frame>,
@@ -42,7 +42,10 @@ impl FramedPose {
     }
 }
 
-#[derive(Clone, Debug, PartialEq)]
+/// Serialized (tagged, in its canonical units) for a run's journal, which keeps the values a
+/// step measured so that a resumed run takes the same decisions.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "type", content = "value", rename_all = "snake_case")]
 pub enum RtValue {
     Bool(bool),
     Count(u64),

@@ -28,14 +28,14 @@ use labflow_drivers::onrobot::OnRobotGripper;
 use labflow_drivers::operator::{Operator, OperatorInstrument};
 use labflow_drivers::robotiq::{Activation, RobotiqGripper};
 use labflow_drivers::sim::{SimConfig, SimLab, SimReport};
-use labflow_drivers::traits::{Arm, BasePose, Camera, Gripper, MobileBase, Pose, TouchProbe, Vision};
+use labflow_drivers::traits::{Arm, BasePose, Camera, Gripper, Instrument, MobileBase, Pose, TouchProbe, Vision};
 use labflow_drivers::units::{Millimetres, MillimetresPerSecond, Newtons};
 use labflow_drivers::ur::sim::{robot_mode, runtime_state, safety_mode};
 use labflow_drivers::ur::UrArm;
 use labflow_drivers::vacuum::{DigitalOutputVacuum, SerialVacuum};
 use labflow_drivers::Devices;
 use nalgebra::{Point3, Unit, Vector3};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// How often the watchdog asks each real device how it is during a run.
@@ -162,6 +162,8 @@ impl Cell {
         operator: Arc<Operator>,
     ) -> Result<Cell, Vec<(String, DriverError)>> {
         let mut lab_sim = SimLab::new(lab, sim);
+        let replay = Arc::new(ReplaySwitch::default());
+        lab_sim.devices.replay = Some(replay.clone());
         let mut real = Vec::new();
         let mut failures = Vec::new();
         let cameras = file.devices.iter().filter(|d| matches!(d.driver, Driver::Camera(_))).map(|d| d.name.clone()).collect();
@@ -169,6 +171,7 @@ impl Cell {
             if let (Driver::Operator, Some(station)) = (&device.driver, lab.station(&device.name)) {
                 let actions = station.actions.iter().map(|a| a.name.clone()).collect();
                 let person = OperatorInstrument { station: device.name.clone(), actions, operator: operator.clone() };
+                let person = Live { device: device.name.clone(), inner: Arc::new(person), replay: replay.clone() };
                 lab_sim.drive_instrument(&device.name, Arc::new(person));
                 real.push(Real { device: device.name.clone(), address: "the terminal".into(), driver: RealDriver::Operator });
                 continue;
@@ -182,7 +185,10 @@ impl Cell {
                 };
                 match connected {
                     Ok(base) => {
-                        lab_sim.drive_base(&device.name, Arc::new(Live { device: device.name.clone(), inner: base.clone() }));
+                        lab_sim.drive_base(
+                            &device.name,
+                            Arc::new(Live { device: device.name.clone(), inner: base.clone(), replay: replay.clone() }),
+                        );
                         real.push(Real { device: device.name.clone(), address: config.base_url.clone(), driver: RealDriver::Mir(base) });
                     }
                     Err(e) => failures.push((device.name.clone(), e)),
@@ -199,7 +205,7 @@ impl Cell {
                 Driver::Ur(config) => match UrArm::connect(config.clone()).await {
                     Ok(ur) => {
                         let ur = Arc::new(ur);
-                        let live: Arc<dyn Arm> = Arc::new(Live { device: device.name.clone(), inner: ur.clone() });
+                        let live: Arc<dyn Arm> = Arc::new(Live { device: device.name.clone(), inner: ur.clone(), replay: replay.clone() });
                         lab_sim.drive_arm(&device.name, live.clone(), limits.clone());
                         arm = Some(live);
                         let address = config.addrs.dashboard.ip().to_string();
@@ -210,7 +216,7 @@ impl Cell {
                 Driver::Mg400(config) => match Mg400Arm::connect(config.clone()).await {
                     Ok(mg) => {
                         let mg = Arc::new(mg);
-                        let live: Arc<dyn Arm> = Arc::new(Live { device: device.name.clone(), inner: mg.clone() });
+                        let live: Arc<dyn Arm> = Arc::new(Live { device: device.name.clone(), inner: mg.clone(), replay: replay.clone() });
                         lab_sim.drive_arm(&device.name, live.clone(), limits.clone());
                         arm = Some(live);
                         let address = config.addrs.dashboard.ip().to_string();
@@ -226,7 +232,7 @@ impl Cell {
                     };
                     match connected {
                         Ok(gofa) => {
-                            let live = Arc::new(Live { device: device.name.clone(), inner: gofa.clone() });
+                            let live = Arc::new(Live { device: device.name.clone(), inner: gofa.clone(), replay: replay.clone() });
                             lab_sim.drive_arm(&device.name, live.clone(), limits.clone());
                             if matches!(model.tool, Some(labflow_check::model::Tool::Probe { .. })) {
                                 lab_sim.drive_probe(&device.name, live.clone(), live.clone(), limits.clone());
@@ -275,7 +281,7 @@ impl Cell {
             };
             match gripper {
                 Some((name, address, Ok((gripper, driver)))) => {
-                    lab_sim.drive_gripper(&device.name, Arc::new(Live { device: name.clone(), inner: gripper }));
+                    lab_sim.drive_gripper(&device.name, Arc::new(Live { device: name.clone(), inner: gripper, replay: replay.clone() }));
                     real.push(Real { device: name, address, driver });
                 }
                 Some((name, _, Err(e))) => failures.push((name, e)),
@@ -434,6 +440,7 @@ impl Cell {
     /// when a real device stops answering. A failure stops every device.
     pub async fn run(self, plan: &Plan, mut options: ExecOptions) -> CellRun {
         let cancel = options.cancel.get_or_insert_with(|| Arc::new(Cancel::new())).clone();
+        options.real_devices = Some(self.real_devices());
         let watched: Vec<(String, RealDriver)> = self.real.iter().map(|r| (r.device.clone(), r.driver.clone())).collect();
         let watchdog = tokio::spawn(async move {
             let mut tick = tokio::time::interval(HEARTBEAT);
@@ -560,13 +567,41 @@ async fn survey_robotiq(readiness: &mut Readiness, gripper: &RobotiqGripper) {
     }
 }
 
-/// A real device in a run: its lost connection is [`DriverError::Lost`], never retried.
+/// The real devices replaying now (see [`labflow_drivers::traits::Replay`]): by the name of the
+/// arm, base or station; an arm's gripper (`r1's gripper`) replays with its arm.
+#[derive(Default)]
+struct ReplaySwitch(Mutex<std::collections::BTreeSet<String>>);
+
+impl labflow_drivers::traits::Replay for ReplaySwitch {
+    fn replaying(&self, device: &str, on: bool) {
+        let mut set = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        if on {
+            set.insert(device.to_string());
+        } else {
+            set.remove(device);
+        }
+    }
+}
+
+/// A real device in a run: its lost connection is [`DriverError::Lost`], never retried. While
+/// it replays, it sends nothing: a command succeeds at once, and it cannot say where it is (so
+/// the world that follows it goes to the command's target).
 struct Live<T: ?Sized> {
     device: String,
     inner: Arc<T>,
+    replay: Arc<ReplaySwitch>,
 }
 
 impl<T: ?Sized> Live<T> {
+    fn replaying(&self) -> bool {
+        let set = self.replay.0.lock().unwrap_or_else(|p| p.into_inner());
+        set.iter().any(|d| *d == self.device || self.device.strip_prefix(d.as_str()).is_some_and(|rest| rest.starts_with("'s ")))
+    }
+
+    fn not_now<V>(&self) -> Result<V, DriverError> {
+        Err(DriverError::Unsupported { device: self.device.clone(), what: "reading it while a resume replays it".to_string() })
+    }
+
     fn lost<V>(&self, result: Result<V, DriverError>) -> Result<V, DriverError> {
         result.map_err(|e| match e {
             DriverError::Unreachable { reason, .. } => DriverError::Lost { device: self.device.clone(), reason },
@@ -578,18 +613,30 @@ impl<T: ?Sized> Live<T> {
 #[async_trait]
 impl<T: Arm + ?Sized> Arm for Live<T> {
     async fn move_to(&self, target: &Pose, speed: MillimetresPerSecond) -> Result<(), DriverError> {
+        if self.replaying() {
+            return Ok(());
+        }
         self.lost(self.inner.move_to(target, speed).await)
     }
 
     async fn move_joints(&self, joints: &[f64], speed_fraction: f64) -> Result<(), DriverError> {
+        if self.replaying() {
+            return Ok(());
+        }
         self.lost(self.inner.move_joints(joints, speed_fraction).await)
     }
 
     async fn current_pose(&self) -> Result<Pose, DriverError> {
+        if self.replaying() {
+            return self.not_now();
+        }
         self.lost(self.inner.current_pose().await)
     }
 
     async fn set_digital_output(&self, index: u32, on: bool) -> Result<(), DriverError> {
+        if self.replaying() {
+            return Ok(());
+        }
         self.lost(self.inner.set_digital_output(index, on).await)
     }
 
@@ -608,6 +655,9 @@ impl<T: TouchProbe + ?Sized> TouchProbe for Live<T> {
         speed: MillimetresPerSecond,
         force: Newtons,
     ) -> Result<Point3<f64>, DriverError> {
+        if self.replaying() {
+            return self.not_now();
+        }
         self.lost(self.inner.guarded_move(start, direction, travel, speed, force).await)
     }
 }
@@ -615,14 +665,23 @@ impl<T: TouchProbe + ?Sized> TouchProbe for Live<T> {
 #[async_trait]
 impl<T: MobileBase + ?Sized> MobileBase for Live<T> {
     async fn navigate(&self, waypoint: &str) -> Result<(), DriverError> {
+        if self.replaying() {
+            return Ok(());
+        }
         self.lost(self.inner.navigate(waypoint).await)
     }
 
     async fn dock(&self, marker: u32) -> Result<(), DriverError> {
+        if self.replaying() {
+            return Ok(());
+        }
         self.lost(self.inner.dock(marker).await)
     }
 
     async fn current_pose(&self) -> Result<BasePose, DriverError> {
+        if self.replaying() {
+            return self.not_now();
+        }
         self.lost(self.inner.current_pose().await)
     }
 
@@ -634,14 +693,34 @@ impl<T: MobileBase + ?Sized> MobileBase for Live<T> {
 #[async_trait]
 impl<T: Gripper + ?Sized> Gripper for Live<T> {
     async fn grip(&self) -> Result<(), DriverError> {
+        if self.replaying() {
+            return Ok(());
+        }
         self.lost(self.inner.grip().await)
     }
 
     async fn release(&self) -> Result<(), DriverError> {
+        if self.replaying() {
+            return Ok(());
+        }
         self.lost(self.inner.release().await)
     }
 
     async fn holding(&self) -> Result<bool, DriverError> {
         self.lost(self.inner.holding().await)
+    }
+}
+
+#[async_trait]
+impl<T: Instrument + ?Sized> Instrument for Live<T> {
+    async fn action(&self, name: &str) -> Result<(), DriverError> {
+        if self.replaying() {
+            return Ok(());
+        }
+        self.inner.action(name).await
+    }
+
+    async fn stop(&self) -> Result<(), DriverError> {
+        self.inner.stop().await
     }
 }

@@ -7,6 +7,7 @@
 pub mod cell;
 pub mod dryrun;
 pub mod exec;
+pub mod journal;
 pub mod record;
 pub mod scripts;
 pub mod soundness;

@@ -143,6 +143,17 @@ pub(super) enum ExecError {
     /// A scanner whose landmark markers the lab does not have: a mistake.
     #[error("no markers `{set}`")]
     NoMarkers { set: String },
+    /// A resumed run's step whose attempt failed in the run before: the failure it had, handled
+    /// as it was then.
+    #[error("{reason}")]
+    Replayed { failure: DeviceFailure, reason: String },
+    /// The journal could not be written: without it a crash could repeat or skip a step, so the
+    /// run stops, as for a device fault.
+    #[error("the journal could not be written ({0}); the run stopped before going on unjournaled")]
+    Journal(String),
+    /// A resumed step nobody could say was done or not: a person must look.
+    #[error("{0}")]
+    InDoubt(String),
 }
 
 impl ExecError {
@@ -164,6 +175,8 @@ impl ExecError {
             | ExecError::NoHomography { .. }
             | ExecError::HomographyAtInfinity
             | ExecError::NoMarkers { .. } => FailureKind::Mistake,
+            ExecError::Replayed { failure, .. } => FailureKind::Device(*failure),
+            ExecError::Journal(_) | ExecError::InDoubt(_) => FailureKind::DeviceFault,
         }
     }
 }

@@ -23,6 +23,7 @@ mod frames;
 mod handling;
 mod localize;
 pub mod observe;
+pub mod resume;
 mod schedule;
 mod steps;
 pub mod trace;
@@ -85,6 +86,15 @@ pub struct ExecOptions {
     pub trace: bool,
     /// Told each step's start and end, each log line and each localization as they happen.
     pub observer: Option<observe::Observer>,
+    /// Where each step that acts on the cell is journaled before and after it; on a resume, what
+    /// the runs before did ([`resume`]).
+    pub journal: Option<Arc<crate::journal::Journal>>,
+    /// Asked about a resumed step in doubt that the devices cannot settle.
+    pub ask: Option<resume::Ask>,
+    /// The devices that are real (`r1`, `r1's gripper`, a station's instrument), on a cell whose
+    /// other devices are simulated in this process: on a resume, a step done before that used
+    /// only simulated devices is simulated again, so they come back to where they were.
+    pub real_devices: Option<Vec<String>>,
 }
 
 impl Default for ExecOptions {
@@ -104,6 +114,9 @@ impl Default for ExecOptions {
             seed: 0,
             trace: false,
             observer: None,
+            journal: None,
+            ask: None,
+            real_devices: None,
         }
     }
 }
@@ -218,6 +231,8 @@ struct RunState {
     recovered: u32,
     recovered_failures: Vec<FailureKind>,
     reach_used: std::collections::BTreeMap<String, f64>,
+    /// How many times each step has begun (its first attempts): the occurrence the journal names.
+    occurrences: HashMap<u32, u64>,
 }
 
 pub struct Executor<'a> {
@@ -300,6 +315,12 @@ impl<'a> Executor<'a> {
             },
             None => self.block(&self.plan.steps).await,
         };
+        if let Some(journal) = &self.options.journal {
+            let failed_at =
+                result.as_ref().err().map(|f| (f.step, self.state().occurrences.get(&f.step).map_or(0, |n| n.saturating_sub(1))));
+            // The end of the run; a write that fails leaves the journal as a crash would.
+            let _ = journal.append(&crate::journal::Record::Finished { ok: result.is_ok(), failed_at });
+        }
         let mut stop_failures = Vec::new();
         if result.is_err() {
             for (device, error) in self.devices.stop_all().await {

@@ -122,6 +122,14 @@ impl Executor<'_> {
             },
             None => 0,
         };
+        // Which run of this step this is (a step in a loop runs once per iteration): with the
+        // attempt, what names it in the journal.
+        let occurrence = {
+            let mut state = self.state();
+            let count = state.occurrences.entry(step.id).or_insert(0);
+            *count += 1;
+            *count - 1
+        };
         let mut attempt = 0;
         loop {
             {
@@ -138,24 +146,24 @@ impl Executor<'_> {
                 }
             }
             let started = self.now();
-            self.observe(|| RunEvent::StepStarted {
-                time: started,
-                step: step.id,
-                attempt,
-                kind: step.kind.name(),
-                line: step.location.line,
-            });
-            let outcome = self.step_once(step).await;
-            self.observe(|| RunEvent::StepEnded {
-                time: self.now(),
-                step: step.id,
-                attempt,
-                outcome: match &outcome {
-                    Ok(()) => StepOutcome::Done,
-                    Err(Outcome::Nested(_)) => StepOutcome::BodyFailed,
-                    Err(Outcome::Here(error)) => StepOutcome::Failed { failure: error.kind().name().to_string(), reason: error.reason() },
-                },
-            });
+            let event =
+                || RunEvent::StepStarted { time: started, step: step.id, attempt, kind: step.kind.name(), line: step.location.line };
+            // Told once the step is known to run: not when a resumed run takes it from the journal.
+            let (outcome, replayed) = self.journaled(step, occurrence, attempt, || self.observe(event)).await;
+            if !replayed {
+                self.observe(|| RunEvent::StepEnded {
+                    time: self.now(),
+                    step: step.id,
+                    attempt,
+                    outcome: match &outcome {
+                        Ok(()) => StepOutcome::Done,
+                        Err(Outcome::Nested(_)) => StepOutcome::BodyFailed,
+                        Err(Outcome::Here(error)) => {
+                            StepOutcome::Failed { failure: error.kind().name().to_string(), reason: error.reason() }
+                        }
+                    },
+                });
+            }
             if let Some(Ok(scripts)) = &self.scripts {
                 for text in scripts.take_printed() {
                     self.log(step.id, format!("script: {text}"));
@@ -163,13 +171,17 @@ impl Executor<'_> {
             }
             let failure = match outcome {
                 Ok(()) => {
-                    self.record(step, started);
+                    if !replayed {
+                        self.record(step, started);
+                    }
                     return Ok(());
                 }
                 // A failure inside a compound step was reported where it happened.
                 Err(Outcome::Nested(failure)) => failure,
                 Err(Outcome::Here(error)) => {
-                    self.record(step, started);
+                    if !replayed {
+                        self.record(step, started);
+                    }
                     self.fail(step, &error)
                 }
             };
@@ -249,7 +261,7 @@ impl Executor<'_> {
         }
     }
 
-    async fn step_once(&self, step: &Step) -> Result<(), Outcome> {
+    pub(super) async fn step_once(&self, step: &Step) -> Result<(), Outcome> {
         match &step.kind {
             StepKind::Repeat { count, body } => {
                 let n = match self.eval(count).map_err(Outcome::Here)? {
@@ -306,9 +318,18 @@ impl Executor<'_> {
     }
 }
 
-enum Outcome {
+pub(super) enum Outcome {
     Here(ExecError),
     Nested(Box<Failure>),
+}
+
+impl Outcome {
+    pub(super) fn reason(&self) -> String {
+        match self {
+            Outcome::Here(error) => error.reason(),
+            Outcome::Nested(failure) => failure.reason.clone(),
+        }
+    }
 }
 
 /// Whether two steps may not run at once: either is a barrier (or claims nothing), or one changes
