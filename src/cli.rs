@@ -17,7 +17,7 @@ pub const EXIT_USAGE: i32 = 2;
 
 #[derive(Parser)]
 #[command(name = "labflow", version, about = "Check, plan and run robotic lab protocols written in the Lab language")]
-struct Cli {
+pub(crate) struct Cli {
     #[command(subcommand)]
     command: Command,
     /// When to colour the output.
@@ -104,7 +104,8 @@ enum Command {
         /// Leave out the timeline.
         #[arg(long)]
         no_timeline: bool,
-        /// Record the run to this MCAP file (Foxglove's schemas; read it with `labflow inspect`).
+        /// Record the run to this MCAP file (Foxglove's schemas; read it with `labflow inspect`),
+        /// and journal it beside (`PATH` with `.journal`).
         #[arg(long, value_name = "PATH")]
         record: Option<PathBuf>,
         /// Write a report into this directory: for one run, its tables (steps.csv,
@@ -124,6 +125,9 @@ enum Command {
         /// clock held to the wall clock).
         #[arg(long, value_name = "N", default_value_t = 1.0, requires = "live")]
         speed: f64,
+        /// Journal the run to this file: `labflow resume PATH` goes on from it after a crash.
+        #[arg(long, value_name = "PATH")]
+        journal: Option<PathBuf>,
         /// How the simulated cameras see: `model` (noise over the truth, fast) or `rendered`
         /// (each frame rendered through the camera model and read by the OpenCV pipeline).
         #[arg(long, value_enum, default_value_t = VisionMode::Model)]
@@ -185,7 +189,7 @@ enum Command {
         /// the cell file.
         #[arg(long, value_name = "PATH", conflicts_with = "no_record")]
         record: Option<PathBuf>,
-        /// Record nothing.
+        /// Record nothing (the run is still journaled).
         #[arg(long)]
         no_record: bool,
         /// Serve the run to Foxglove over its WebSocket protocol on 127.0.0.1 while it runs.
@@ -194,6 +198,9 @@ enum Command {
         /// The port `--live` serves on.
         #[arg(long, value_name = "PORT", default_value_t = labflow_runtime::live::DEFAULT_PORT, requires = "live")]
         live_port: u16,
+        /// Journal the run to this file instead of beside its recording.
+        #[arg(long, value_name = "PATH")]
+        journal: Option<PathBuf>,
         /// How to print the result.
         #[arg(long, value_enum, default_value_t = Format::Human)]
         format: Format,
@@ -205,6 +212,18 @@ enum Command {
         /// The directory to write into (made when missing).
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
+    },
+    #[cfg(feature = "runtime")]
+    /// Go on with a run that stopped (a crash, a power cut, Ctrl-C, a failure) from its journal:
+    /// steps done are never sent again, failures are handled as they were, and a step that began
+    /// but never ended is settled against the devices (or by asking) before anything moves.
+    Resume {
+        /// The run's journal (`runs/<protocol>-<time>.journal`), or its recording beside it.
+        run: PathBuf,
+        /// What a step in doubt that no device can settle (an instrument's action) is taken
+        /// for: `ask` (on a terminal; elsewhere the resume stops there), `done`, `again`.
+        #[arg(long, value_enum, default_value_t = crate::journaling::InDoubt::Ask)]
+        in_doubt: crate::journaling::InDoubt,
     },
     #[cfg(feature = "runtime")]
     /// Summarize a recording (`run`, `dry-run --record`): steps with their outcomes and
@@ -346,6 +365,24 @@ fn run() -> i32 {
             return if error.use_stderr() { EXIT_USAGE } else { EXIT_OK };
         }
     };
+    dispatch(cli, None)
+}
+
+/// The run a command goes on with, for `labflow resume`.
+#[cfg(feature = "runtime")]
+pub(crate) type Resume = Option<crate::journaling::Resuming>;
+#[cfg(not(feature = "runtime"))]
+pub(crate) type Resume = Option<std::convert::Infallible>;
+
+/// A command line parsed again from a journal, to resume.
+pub(crate) fn parse_again(args: &[String]) -> Result<Cli, String> {
+    Cli::try_parse_from(std::iter::once("labflow".to_string()).chain(args.iter().cloned())).map_err(|e| e.to_string())
+}
+
+/// Runs a parsed command line; `resume` is the journal of the run it goes on with.
+pub(crate) fn dispatch(cli: Cli, resume: Resume) -> i32 {
+    #[cfg(not(feature = "runtime"))]
+    let _ = resume;
     let color = match cli.color {
         ColorChoice::Always => true,
         ColorChoice::Never => false,
@@ -376,10 +413,12 @@ fn run() -> i32 {
             live,
             live_port,
             speed,
+            journal,
             vision,
             format,
             allow_unchecked,
         } => {
+            let journal = crate::journaling::JournalMode::of(journal, record.as_deref(), resume);
             let request = DryRunRequest {
                 protocol,
                 params,
@@ -394,6 +433,7 @@ fn run() -> i32 {
                 record,
                 report,
                 live: live.then_some((live_port, speed)),
+                journal,
                 rendered: vision == VisionMode::Rendered,
                 format,
                 allow_unchecked,
@@ -403,8 +443,13 @@ fn run() -> i32 {
         #[cfg(feature = "runtime")]
         Command::Simulate { file, cell, speed, object, seed } => crate::cells::simulate(&file, &cell, speed, object, seed, style),
         #[cfg(feature = "runtime")]
-        Command::Run { file, cell, protocol, params, yes, seed, simulated_speed, record, no_record, live, live_port, format } => {
+        Command::Run { file, cell, protocol, params, yes, seed, simulated_speed, record, no_record, live, live_port, journal, format } => {
+            let journal = match resume {
+                Some(resuming) => crate::journaling::JournalMode::Resume(Box::new(resuming)),
+                None => crate::journaling::JournalMode::Create(journal),
+            };
             let request = crate::run::RunRequest {
+                journal,
                 protocol,
                 params,
                 yes,
@@ -418,6 +463,7 @@ fn run() -> i32 {
         }
         #[cfg(feature = "runtime")]
         Command::Report { recording, out } => crate::report::report(&recording, &out),
+        Command::Resume { run, in_doubt } => crate::journaling::resume(&run, in_doubt),
         #[cfg(feature = "runtime")]
         Command::Inspect { recording, format } => crate::recording::inspect(&recording, format == Format::Json),
         #[cfg(feature = "runtime")]
@@ -490,6 +536,7 @@ struct DryRunRequest {
     report: Option<PathBuf>,
     /// `--live`: the port, and the speed to play at.
     live: Option<(u16, f64)>,
+    journal: crate::journaling::JournalMode,
     rendered: bool,
     format: Format,
     allow_unchecked: bool,
@@ -573,9 +620,13 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
     }
     let plan_request =
         PlanRequest { protocol: request.protocol.as_deref(), params: &request.params, allow_unchecked: request.allow_unchecked };
-    let plan = match checked_plan(file, &plan_request, &pairs, style, "nothing was run") {
-        Ok((_, plan)) => plan,
-        Err(code) => return code,
+    // A resumed run goes on with the plan it began with, whatever the file says now.
+    let plan = match request.journal.plan() {
+        Some(plan) => plan.clone(),
+        None => match checked_plan(file, &plan_request, &pairs, style, "nothing was run") {
+            Ok((_, plan)) => plan,
+            Err(code) => return code,
+        },
     };
     if request.runs == 0 {
         errln!("error: --runs must be at least 1");
@@ -631,10 +682,30 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
         errln!("error: --record and --live take one run; leave out --runs");
         return EXIT_USAGE;
     }
+    if matches!(&request.journal, crate::journaling::JournalMode::Create(Some(_))) && request.runs > 1 {
+        errln!("error: --journal journals one run; leave out --runs");
+        return EXIT_USAGE;
+    }
     if request.runs == 1 {
         options.interruptible = true;
-        // A report is read from the run's recording: the one asked for, or one in its directory.
-        let record = request.record.clone().or_else(|| request.report.as_ref().map(|dir| dir.join("run.mcap")));
+        // The simulated cell lives in this process: a resume simulates the steps done again.
+        match request.journal.open(&plan, None, true) {
+            Ok((journal, ask)) => {
+                options.exec.journal = journal;
+                options.exec.ask = ask;
+            }
+            Err(e) => {
+                errln!("error: {e}; nothing was run");
+                return EXIT_USAGE;
+            }
+        }
+        // A report is read from the run's recording: the one asked for, or one in its directory;
+        // a resumed run records beside the recording of the run before.
+        let record = match &request.record {
+            Some(path) if request.journal.resuming() => Some(crate::journaling::free_beside(path)),
+            other => other.clone(),
+        };
+        let record = record.or_else(|| request.report.as_ref().map(|dir| dir.join("run.mcap")));
         if let (None, Some(path)) = (&request.record, &record) {
             if let Err(e) = std::fs::remove_file(path).or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(()) } else { Err(e) }) {
                 errln!("error: {}: {e}", path.display());
