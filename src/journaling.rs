@@ -74,7 +74,8 @@ impl JournalMode {
                 let header = Header {
                     format: journal::FORMAT.to_string(),
                     labflow: env!("CARGO_PKG_VERSION").to_string(),
-                    args: std::env::args().skip(1).collect(),
+                    // `args_os`: an argument that is not UTF-8 must not stop the run (it is kept lossily).
+                    args: std::env::args_os().skip(1).map(|a| a.to_string_lossy().into_owned()).collect(),
                     dir: std::env::current_dir().map(|d| d.display().to_string()).unwrap_or_else(|_| ".".to_string()),
                     plan: plan.clone(),
                     start_unix_ns: journal::unix_ns(),
