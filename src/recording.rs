@@ -88,21 +88,25 @@ fn civil_from_days(days: i64) -> (i64, u32, u32) {
     (year, month, day)
 }
 
+/// Reads a recording for `inspect` and `report`; says what is wrong on standard error and gives
+/// the exit code: a file that cannot be read is a usage error, one that is not a recording an
+/// error.
+pub fn open(path: &Path) -> Result<Recording, i32> {
+    let bytes = std::fs::read(path).map_err(|e| {
+        errln!("error: {}: {e}", path.display());
+        crate::cli::EXIT_USAGE
+    })?;
+    record::read(&bytes).map_err(|e| {
+        errln!("error: {}: {e}", path.display());
+        crate::cli::EXIT_ERRORS
+    })
+}
+
 /// `labflow inspect RUN.mcap`.
 pub fn inspect(path: &Path, json: bool) -> i32 {
-    let bytes = match std::fs::read(path) {
-        Ok(b) => b,
-        Err(e) => {
-            errln!("error: {}: {e}", path.display());
-            return crate::cli::EXIT_USAGE;
-        }
-    };
-    let recording = match record::read(&bytes) {
+    let recording = match open(path) {
         Ok(r) => r,
-        Err(e) => {
-            errln!("error: {}: {e}", path.display());
-            return crate::cli::EXIT_ERRORS;
-        }
+        Err(code) => return code,
     };
     if json {
         outln!("{}", serde_json::to_string_pretty(&recording).unwrap_or_default());

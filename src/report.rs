@@ -26,19 +26,9 @@ const DROP: RGBColor = RGBColor(208, 58, 50);
 
 /// `labflow report RUN.mcap --out DIR`.
 pub fn report(path: &Path, out: &Path) -> i32 {
-    let bytes = match std::fs::read(path) {
-        Ok(b) => b,
-        Err(e) => {
-            errln!("error: {}: {e}", path.display());
-            return crate::cli::EXIT_USAGE;
-        }
-    };
-    let recording = match record::read(&bytes) {
+    let recording = match crate::recording::open(path) {
         Ok(r) => r,
-        Err(e) => {
-            errln!("error: {}: {e}", path.display());
-            return crate::cli::EXIT_ERRORS;
-        }
+        Err(code) => return code,
     };
     if recording.metadata.get("format").map(String::as_str) != Some(record::FORMAT) {
         errln!("error: {}: not a labflow recording (no `labflow` metadata of format {})", path.display(), record::FORMAT);
