@@ -33,7 +33,7 @@ enum ColorChoice {
 }
 
 #[derive(Clone, Copy, ValueEnum, PartialEq)]
-enum Format {
+pub(crate) enum Format {
     Human,
     Json,
 }
@@ -224,6 +224,27 @@ enum Command {
         /// for: `ask` (on a terminal; elsewhere the resume stops there), `done`, `again`.
         #[arg(long, value_enum, default_value_t = crate::journaling::InDoubt::Ask)]
         in_doubt: crate::journaling::InDoubt,
+    },
+    #[cfg(feature = "runtime")]
+    /// Run a recorded run again on the simulated cell, every step that measures or acts answered
+    /// from the recording (localizations, scans, scanner poses, instrument actions, picks and
+    /// places, their failures), and print every decision that differs. Exit 0 when none does, 1
+    /// when one does.
+    Replay {
+        recording: PathBuf,
+        /// Replay this protocol file as it is now instead of the plan the recording holds (after
+        /// editing the protocol, or with a newer labflow).
+        #[arg(long)]
+        with: Option<PathBuf>,
+        /// Which protocol of `--with`'s file (the recorded protocol's name by default).
+        #[arg(long)]
+        protocol: Option<String>,
+        /// A parameter value of `--with`'s protocol, `NAME=VALUE`, written as in the language.
+        #[arg(long = "param", value_name = "NAME=VALUE")]
+        params: Vec<String>,
+        /// How to print the result.
+        #[arg(long, value_enum, default_value_t = Format::Human)]
+        format: Format,
     },
     #[cfg(feature = "runtime")]
     /// Summarize a recording (`run`, `dry-run --record`): steps with their outcomes and
@@ -464,6 +485,11 @@ pub(crate) fn dispatch(cli: Cli, resume: Resume) -> i32 {
         #[cfg(feature = "runtime")]
         Command::Report { recording, out } => crate::report::report(&recording, &out),
         Command::Resume { run, in_doubt } => crate::journaling::resume(&run, in_doubt),
+        #[cfg(feature = "runtime")]
+        Command::Replay { recording, with, protocol, params, format } => {
+            let request = crate::replay::ReplayRequest { with: with.as_deref(), protocol, params: &params, format };
+            crate::replay::replay(&recording, request, style)
+        }
         #[cfg(feature = "runtime")]
         Command::Inspect { recording, format } => crate::recording::inspect(&recording, format == Format::Json),
         #[cfg(feature = "runtime")]
@@ -713,7 +739,7 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
             }
         }
         let recorder = match (&record, request.live) {
-            (Some(path), _) => crate::recording::start(path, &plan, "dry-run", file, None).map(Some),
+            (Some(path), _) => crate::recording::start(path, &plan, "dry-run", file, None, &options.sim).map(Some),
             (None, Some(_)) => crate::recording::start_unrecorded(&plan, "dry-run", file).map(Some),
             (None, None) => Ok(None),
         };

@@ -23,6 +23,8 @@ pub mod plan_text;
 pub mod recording;
 pub mod render;
 #[cfg(feature = "runtime")]
+pub mod replay;
+#[cfg(feature = "runtime")]
 pub mod report;
 #[cfg(feature = "runtime")]
 pub mod run;

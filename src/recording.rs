@@ -4,6 +4,7 @@
 
 use crate::output::{errln, out, outln};
 use labflow_check::plan::Plan;
+use labflow_drivers::sim::SimConfig;
 use labflow_runtime::live::{self, LiveServer};
 use labflow_runtime::record::{self, RecordSources, Recorder, Recording};
 use std::fmt::Write;
@@ -12,7 +13,14 @@ use std::sync::Arc;
 
 /// Starts recording a run of `plan` to `path` (making its directory) and says where on standard
 /// error. The protocol's text and the cell file, when there is one, go into the recording.
-pub fn start(path: &Path, plan: &Plan, command: &str, protocol: &Path, cell: Option<&Path>) -> Result<Arc<Recorder>, String> {
+pub fn start(
+    path: &Path,
+    plan: &Plan,
+    command: &str,
+    protocol: &Path,
+    cell: Option<&Path>,
+    sim: &SimConfig,
+) -> Result<Arc<Recorder>, String> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| format!("recording {}: {e}", path.display()))?;
     }
@@ -25,8 +33,14 @@ pub fn start(path: &Path, plan: &Plan, command: &str, protocol: &Path, cell: Opt
         }
         None => None,
     };
-    let sources =
-        RecordSources { command: command.to_string(), protocol_text: std::fs::read_to_string(protocol).ok(), cell, start_unix_ns };
+    let sources = RecordSources {
+        command: command.to_string(),
+        protocol_text: std::fs::read_to_string(protocol).ok(),
+        cell,
+        start_unix_ns,
+        seed: Some(sim.seed),
+        sim: serde_json::to_string(sim).ok(),
+    };
     let recorder = Recorder::create(path, plan, &sources).map_err(|e| e.to_string())?;
     errln!("recording to {}", path.display());
     Ok(recorder)
@@ -39,6 +53,8 @@ pub fn start_unrecorded(plan: &Plan, command: &str, protocol: &Path) -> Result<A
         protocol_text: std::fs::read_to_string(protocol).ok(),
         cell: None,
         start_unix_ns: now_unix_ns(),
+        seed: None,
+        sim: None,
     };
     Recorder::unrecorded(plan, &sources).map_err(|e| e.to_string())
 }
@@ -100,6 +116,17 @@ pub fn open(path: &Path) -> Result<Recording, i32> {
         errln!("error: {}: {e}", path.display());
         crate::cli::EXIT_ERRORS
     })
+}
+
+/// A recording labflow wrote, read: as [`open`], and an MCAP file without labflow's metadata
+/// (someone else's, or not one at all) is an error.
+pub fn open_labflow(path: &Path) -> Result<Recording, i32> {
+    let recording = open(path)?;
+    if recording.metadata.get("format").map(String::as_str) != Some(record::FORMAT) {
+        errln!("error: {}: not a labflow recording (no `labflow` metadata of format {})", path.display(), record::FORMAT);
+        return Err(crate::cli::EXIT_ERRORS);
+    }
+    Ok(recording)
 }
 
 /// `labflow inspect RUN.mcap`.

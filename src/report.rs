@@ -26,14 +26,10 @@ const DROP: RGBColor = RGBColor(208, 58, 50);
 
 /// `labflow report RUN.mcap --out DIR`.
 pub fn report(path: &Path, out: &Path) -> i32 {
-    let recording = match crate::recording::open(path) {
+    let recording = match crate::recording::open_labflow(path) {
         Ok(r) => r,
         Err(code) => return code,
     };
-    if recording.metadata.get("format").map(String::as_str) != Some(record::FORMAT) {
-        errln!("error: {}: not a labflow recording (no `labflow` metadata of format {})", path.display(), record::FORMAT);
-        return crate::cli::EXIT_ERRORS;
-    }
     if !recording.complete {
         let why = recording.cut.as_deref().map(|c| format!(" ({c})")).unwrap_or_default();
         errln!("note: {} is cut off{why}: the report covers it up to its last complete chunk", path.display());

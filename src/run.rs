@@ -91,7 +91,7 @@ pub fn run(file: &Path, cell: &Path, request: RunRequest, style: Style) -> i32 {
     let Some(runtime) = crate::cells::runtime() else { return EXIT_USAGE };
     runtime.block_on(async {
         let sim = SimConfig { seed: request.seed, time_scale: request.simulated_speed, ..SimConfig::default() };
-        let connected = Cell::connect(&plan.lab, &cell_file, sim).await;
+        let connected = Cell::connect(&plan.lab, &cell_file, sim.clone()).await;
         let mut cell = match connected {
             Ok(cell) => cell,
             Err(failures) => {
@@ -159,7 +159,7 @@ pub fn run(file: &Path, cell: &Path, request: RunRequest, style: Style) -> i32 {
         let recorder = match &recording {
             Some(path) => {
                 let path = crate::journaling::free_beside(path);
-                match crate::recording::start(&path, &plan, "run", file, Some(cell_path)) {
+                match crate::recording::start(&path, &plan, "run", file, Some(cell_path), &sim) {
                     Ok(recorder) => Some(recorder),
                     Err(e) => {
                         errln!("error: {e}; the run did not start (`--no-record` runs without a recording)");
@@ -188,7 +188,8 @@ pub fn run(file: &Path, cell: &Path, request: RunRequest, style: Style) -> i32 {
             _ => None,
         };
         let observer = recorder.clone().map(|r| labflow_runtime::exec::observe::Observer(r));
-        let options = ExecOptions { cancel: Some(cancel.clone()), observer, journal, ask, ..ExecOptions::default() };
+        // `--seed` seeds `random()` in script functions too, as in a dry-run (a replay uses it).
+        let options = ExecOptions { cancel: Some(cancel.clone()), observer, journal, ask, seed: request.seed, ..ExecOptions::default() };
         let printer = (!request.json).then(|| tokio::spawn(progress(plan.clone(), cell.progress())));
         let result = cell.run(&plan, options).await;
         if let Some(printer) = printer {

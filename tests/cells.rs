@@ -516,6 +516,19 @@ fn a_runs_recording_shows_the_cell_and_the_arm_where_the_protocol_sent_it() {
     assert!(recording.scene.iter().any(|(id, frame, _)| id == "arm/ur" && frame == "ur.base"), "{ids:?}");
     assert!(recording.scene.iter().any(|(id, frame, _)| id == "tool/ur" && frame == "ur.tool"), "{ids:?}");
     assert!(recording.contacts.is_empty() && recording.localization_records.is_empty(), "the scanner cell touches nothing");
+    // Replayed on the simulated cell with the controllers' readings (the scanner's pose, the
+    // picks), the run takes every decision it took on them.
+    assert!(recording.readings.iter().any(|r| r.kind == "measure"), "{:?}", recording.readings);
+    let replay = Command::new(LABFLOW).arg("replay").arg(&path).args(["--format", "json"]).output().expect("replays");
+    let json: serde_json::Value = serde_json::from_slice(&replay.stdout).expect("json");
+    assert_eq!(
+        replay.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&Command::new(LABFLOW).arg("replay").arg(&path).output().expect("replays").stdout)
+    );
+    assert_eq!(json["differences"].as_array().map(Vec::len), Some(0));
+    assert_eq!(json["feed"]["used"].as_u64(), Some(recording.readings.len() as u64), "{json:#}");
 }
 
 /// The step runs a journal says are done, each with how many times.

@@ -137,5 +137,6 @@ fn time_of(event: &RunEvent) -> f64 {
         | RunEvent::Contact { time, .. }
         | RunEvent::FineFit { time, .. } => *time,
         RunEvent::Handled(handling) => handling.end,
+        RunEvent::Reading(reading) => reading.time,
     }
 }

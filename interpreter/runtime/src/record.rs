@@ -7,7 +7,14 @@
 //!   kind, source line, attempt and outcome. Fields: `event` (`start` or `end`), `time` (seconds
 //!   of the run's clock), `step`, `attempt`, `kind`, `line`, at the start `devices` (the devices
 //!   the step uses as its own, as the timeline names them: a Gantt chart per device), and at the
-//!   end `outcome` (`done`, `failed` with `failure` and `reason`, or `body-failed`).
+//!   end `outcome` (`done`, `failed` with `failure` and `reason`, or `body-failed`) and `what`,
+//!   the step in words with what it resolved (`place plate at reader (120.0, 40.0, 85.0) mm in
+//!   world with r1`), and `subject`, the device or place its readings are counted by.
+//! - `/results`: what each attempt of a step that acts on the cell or measures it found, as it
+//!   ends, JSON (schema `labflow.Reading`): `time`, `step`, `occurrence`, `attempt`, `kind`,
+//!   `subject` (the station, zone, scanner, arm, base or `station.action` it is counted by),
+//!   `line`, and `result` (a localization's frames, a scan's detections, a measurement) or the
+//!   `failure` the run handled and its `reason`. What `labflow replay` feeds a run.
 //! - `/placements`: every pick and place as it ends, JSON (schema `labflow.Placement`, encoding
 //!   `jsonschema`): `kind` (`pick` or `place`), `step`, `arm`, `item`, `station`, `start`, `end`
 //!   and `duration` (seconds), the commanded tool pose at the grip or release in `world` (`x`,
@@ -48,7 +55,8 @@
 //!
 //! Lengths are metres (Foxglove's unit), converted from the lab's millimetres. The plan (JSON),
 //! the protocol source and the cell file are attachments; the metadata record `labflow` says the
-//! protocol, its file, what ran it and `start_unix_ns`.
+//! protocol, its file, what ran it, `start_unix_ns`, the `seed` and the simulated devices'
+//! configuration (`sim`, JSON).
 //!
 //! Every time stamp is the run's clock: `start_unix_ns` (the wall clock when the recording
 //! began) plus the event's seconds from the run's start, virtual in a dry-run; never the wall
@@ -78,7 +86,10 @@ use std::sync::{Arc, Mutex};
 pub const FORMAT: &str = "labflow-recording-1";
 
 /// The step events' JSON schema.
-const STEP_SCHEMA: &str = r#"{"title":"labflow.StepEvent","type":"object","properties":{"event":{"type":"string","enum":["start","end"]},"time":{"type":"number"},"step":{"type":"integer"},"attempt":{"type":"integer"},"kind":{"type":"string"},"line":{"type":"integer"},"outcome":{"type":"string","enum":["done","failed","body-failed"]},"failure":{"type":"string"},"reason":{"type":"string"}},"required":["event","time","step","attempt","kind","line"]}"#;
+const STEP_SCHEMA: &str = r#"{"title":"labflow.StepEvent","type":"object","properties":{"event":{"type":"string","enum":["start","end"]},"time":{"type":"number"},"step":{"type":"integer"},"attempt":{"type":"integer"},"kind":{"type":"string"},"line":{"type":"integer"},"outcome":{"type":"string","enum":["done","failed","body-failed"]},"failure":{"type":"string"},"reason":{"type":"string"},"what":{"type":"string"},"subject":{"type":"string"}},"required":["event","time","step","attempt","kind","line"]}"#;
+
+/// The readings' JSON schema (`crate::exec::feed::Reading`).
+const READING_SCHEMA: &str = r#"{"title":"labflow.Reading","type":"object","properties":{"time":{"type":"number"},"step":{"type":"integer"},"occurrence":{"type":"integer"},"attempt":{"type":"integer"},"kind":{"type":"string"},"subject":{"type":"string"},"line":{"type":"integer"},"result":{"type":"object","properties":{"what":{"type":"string","enum":["localized","scanned","measured"]}},"required":["what"]},"failure":{"type":"string"},"reason":{"type":"string"}},"required":["time","step","occurrence","attempt","kind","subject","line"]}"#;
 
 /// The placements' JSON schema.
 const PLACEMENT_SCHEMA: &str = r#"{"title":"labflow.Placement","type":"object","properties":{"kind":{"type":"string","enum":["pick","place"]},"step":{"type":"integer"},"arm":{"type":"string"},"item":{"type":"string"},"station":{"type":"string"},"start":{"type":"number"},"end":{"type":"number"},"duration":{"type":"number"},"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"yaw":{"type":"number"},"failure":{"type":"string"},"reason":{"type":"string"},"truth":{"type":"object","properties":{"judged":{"type":"string","enum":["placement","stored","loose","pick"]},"at":{"type":"string"},"error_x":{"type":"number"},"error_y":{"type":"number"},"error_z":{"type":"number"},"position_error":{"type":"number"},"angle_error":{"type":"number"},"outcome":{"type":"string"},"within_tolerance":{"type":"boolean"}},"required":["judged"]}},"required":["kind","step","arm","start","end","duration","x","y","z","yaw"]}"#;
@@ -95,6 +106,11 @@ pub struct RecordSources {
     /// The wall clock when the run began, nanoseconds from the Unix epoch: the epoch of every
     /// time stamp in the file.
     pub start_unix_ns: u64,
+    /// The run's seed (its simulated devices and `random()` in script functions).
+    pub seed: Option<u64>,
+    /// The simulated devices' configuration (`labflow_drivers::sim::SimConfig`), JSON: what a
+    /// replay builds its simulated cell from.
+    pub sim: Option<String>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -109,6 +125,7 @@ const LOCALIZATION_SCHEMA: &str = r#"{"title":"labflow.Localization","type":"obj
 
 struct Channels {
     steps: Arc<RawChannel>,
+    results: Arc<RawChannel>,
     placements: Arc<RawChannel>,
     localization: Arc<RawChannel>,
     log: Channel<Log>,
@@ -168,6 +185,12 @@ impl Recorder {
             .schema(Schema::new("labflow.StepEvent", "jsonschema", STEP_SCHEMA.as_bytes().to_vec()))
             .build_raw()
             .map_err(|e| fail(e.to_string()))?;
+        let results = context
+            .channel_builder("/results")
+            .message_encoding("json")
+            .schema(Schema::new("labflow.Reading", "jsonschema", READING_SCHEMA.as_bytes().to_vec()))
+            .build_raw()
+            .map_err(|e| fail(e.to_string()))?;
         let placements = context
             .channel_builder("/placements")
             .message_encoding("json")
@@ -182,6 +205,7 @@ impl Recorder {
             .map_err(|e| fail(e.to_string()))?;
         let channels = Channels {
             steps,
+            results,
             placements,
             localization,
             log: context.channel_builder("/log").build(),
@@ -200,6 +224,13 @@ impl Recorder {
             ("start_unix_ns".to_string(), start_ns.to_string()),
             ("labflow".to_string(), env!("CARGO_PKG_VERSION").to_string()),
         ]);
+        let mut metadata = metadata;
+        if let Some(seed) = sources.seed {
+            metadata.insert("seed".to_string(), seed.to_string());
+        }
+        if let Some(sim) = &sources.sim {
+            metadata.insert("sim".to_string(), sim.clone());
+        }
         if let Some(handle) = &handle {
             handle.write_metadata("labflow", metadata).map_err(|e| fail(e.to_string()))?;
         }
@@ -368,9 +399,19 @@ impl RunObserver for Recorder {
                 };
                 self.step_event(&channels, &event);
             }
-            RunEvent::StepEnded { time, step, attempt, outcome } => {
+            RunEvent::StepEnded { time, step, attempt, outcome, what, subject } => {
                 let (kind, line) = self.steps.lock().ok().and_then(|s| s.get(step).copied()).unwrap_or(("", 0));
-                let mut event = StepEvent { event: "end", time: *time, step: *step, attempt: *attempt, kind, line, ..StepEvent::default() };
+                let mut event = StepEvent {
+                    event: "end",
+                    time: *time,
+                    step: *step,
+                    attempt: *attempt,
+                    kind,
+                    line,
+                    what: Some(what.clone()),
+                    subject: Some(subject.clone()),
+                    ..StepEvent::default()
+                };
                 match outcome {
                     StepOutcome::Done => event.outcome = Some("done"),
                     StepOutcome::BodyFailed => event.outcome = Some("body-failed"),
@@ -480,6 +521,10 @@ impl RunObserver for Recorder {
                 };
                 channels.uncertainty.log_with_time(&update, ns);
             }
+            RunEvent::Reading(reading) => match serde_json::to_vec(reading) {
+                Ok(bytes) => channels.results.log_with_meta(&bytes, PartialMetadata { log_time: Some(self.nanos(reading.time)) }),
+                Err(e) => self.remember(e.to_string()),
+            },
             RunEvent::Handled(handling) => match serde_json::to_vec(&PlacementEvent::of(handling)) {
                 Ok(bytes) => channels.placements.log_with_meta(&bytes, PartialMetadata { log_time: Some(self.nanos(handling.end)) }),
                 Err(e) => self.remember(e.to_string()),
@@ -763,6 +808,10 @@ struct StepEvent {
     failure: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     reason: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    what: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    subject: Option<String>,
 }
 
 /// A run's seconds as whole nanoseconds (0 for a time before the start or not a number).
@@ -832,6 +881,12 @@ pub struct Recording {
     /// Every message's topic and log time (nanoseconds from the Unix epoch), in file order.
     #[serde(skip)]
     pub messages: Vec<(String, u64)>,
+    /// What each step that acts or measures found (`/results`), in the order they ended.
+    #[serde(skip)]
+    pub readings: Vec<crate::exec::feed::Reading>,
+    /// The plan that ran, as its attachment has it (JSON).
+    #[serde(skip)]
+    pub plan_json: Option<String>,
 }
 
 #[derive(Clone, Debug, Default, Serialize)]
@@ -855,10 +910,17 @@ pub struct RecordedStep {
     pub start: f64,
     /// When it ended, unless the recording stops first.
     pub end: Option<f64>,
+    /// Which step attempt to end this was in the file (0 the first to end): the order the
+    /// executor told the ends in.
+    pub end_order: Option<usize>,
     /// `done`, `failed` or `body-failed`.
     pub outcome: Option<String>,
     pub failure: Option<String>,
     pub reason: Option<String>,
+    /// The step in words with what it resolved, and the device or place it is counted by
+    /// (none in a recording older than the fields).
+    pub what: Option<String>,
+    pub subject: Option<String>,
 }
 
 /// A pick or a place as `/placements` recorded it.
@@ -968,6 +1030,10 @@ struct StepEventIn {
     outcome: Option<String>,
     failure: Option<String>,
     reason: Option<String>,
+    #[serde(default)]
+    what: Option<String>,
+    #[serde(default)]
+    subject: Option<String>,
 }
 
 /// Reads a recording, closed or cut off: everything up to the first record that does not read.
@@ -981,6 +1047,7 @@ pub fn read(bytes: &[u8]) -> Result<Recording, String> {
     let mut topics: HashMap<u16, usize> = HashMap::new();
     let mut start_ns = 0u64;
     let mut last_ns = 0u64;
+    let mut ends = 0usize;
     for record in reader {
         let record = match record {
             Ok(record) => record,
@@ -994,7 +1061,12 @@ pub fn read(bytes: &[u8]) -> Result<Recording, String> {
                 start_ns = m.metadata.get("start_unix_ns").and_then(|s| s.parse().ok()).unwrap_or(0);
                 recording.metadata = m.metadata;
             }
-            Record::Attachment { header, data, .. } => recording.attachments.push((header.name, header.media_type, data.len())),
+            Record::Attachment { header, data, .. } => {
+                if header.name == "plan.json" {
+                    recording.plan_json = Some(String::from_utf8_lossy(&data).into_owned());
+                }
+                recording.attachments.push((header.name, header.media_type, data.len()));
+            }
             Record::Schema { header, .. } => {
                 schemas.insert(header.id, (header.name, header.encoding));
             }
@@ -1034,9 +1106,18 @@ pub fn read(bytes: &[u8]) -> Result<Recording, String> {
                             recording.steps.iter_mut().rev().find(|s| s.step == event.step && s.attempt == event.attempt && s.end.is_none())
                         {
                             open.end = Some(event.time);
+                            open.end_order = Some(ends);
+                            ends += 1;
                             open.outcome = event.outcome;
                             open.failure = event.failure;
                             open.reason = event.reason;
+                            open.what = event.what;
+                            open.subject = event.subject;
+                        }
+                    }
+                    "labflow.Reading" => {
+                        if let Ok(reading) = serde_json::from_slice::<crate::exec::feed::Reading>(&data) {
+                            recording.readings.push(reading);
                         }
                     }
                     "labflow.Placement" => {

@@ -83,28 +83,29 @@ impl Executor<'_> {
         }
     }
 
-    /// A pick or place target as a pose in `world`, and the station whose instrument it is at:
-    /// a station (its handover), or a pose in a station's `inst` frame.
-    pub(super) fn target(&self, expr: &Expr) -> Result<(Isometry3<f64>, Option<String>), ExecError> {
+    /// A pick or place target as a pose in `world`, the station whose instrument it is at (a
+    /// station, for its handover, or a pose in a station's `inst` frame), and what it is in words
+    /// (the station or storage, the QR code, the frame of the pose).
+    pub(super) fn target(&self, expr: &Expr) -> Result<(Isometry3<f64>, Option<String>, String), ExecError> {
         match self.eval(expr)? {
             RtValue::Pose(FramedPose { pose, frame: Some(frame) }) => {
                 let station = match &frame {
                     Frame::Inst(s) => Some(s.clone()),
                     _ => None,
                 };
-                Ok((self.world_from(&frame)? * pose, station))
+                Ok((self.world_from(&frame)? * pose, station, format!("a pose in {frame}")))
             }
-            RtValue::Detection { pose, frame, .. } => Ok((self.world_from(&frame)? * pose, None)),
+            RtValue::Detection { pose, frame, label } => Ok((self.world_from(&frame)? * pose, None, format!("QR \"{label}\""))),
             RtValue::Entity { name, .. } => {
                 if let Some(storage) = self.lab().storage(&name) {
-                    return Ok((self.world_from(&storage.at.frame)? * storage.at.isometry(), None));
+                    return Ok((self.world_from(&storage.at.frame)? * storage.at.isometry(), None, name));
                 }
                 let handover = self
                     .lab()
                     .station(&name)
                     .and_then(|s| s.handover.clone())
                     .ok_or_else(|| ExecError::Type(format!("`{name}` has no pose to go to")))?;
-                Ok((self.world_from(&Frame::Inst(name.clone()))? * handover.isometry(), Some(name)))
+                Ok((self.world_from(&Frame::Inst(name.clone()))? * handover.isometry(), Some(name.clone()), name))
             }
             other => Err(ExecError::Type(format!("cannot go to {}", other.describe()))),
         }

@@ -14,11 +14,14 @@
 //! budget, the timeline, the log); `steps` does what each leaf step does; `frames` resolves frames
 //! at run time; `handling` moves arms, picks and places; `localize` docks, sees markers, touches
 //! and fits; `vision` scans QR codes and measures a scanner's pose; `failure` is what a failed
-//! step is ([`FailureKind`], [`Failure`]). [`eval`] evaluates plan expressions and [`trace`]
-//! records what each step touched.
+//! step is ([`FailureKind`], [`Failure`]); `describe` puts a step and what it resolved in words.
+//! [`eval`] evaluates plan expressions, [`trace`] records what each step touched, [`resume`]
+//! goes on from a journal and [`feed`] answers a replay's steps from a recording.
 
+mod describe;
 pub mod eval;
 mod failure;
+pub mod feed;
 mod frames;
 mod handling;
 mod localize;
@@ -95,6 +98,9 @@ pub struct ExecOptions {
     /// other devices are simulated in this process: on a resume, a step done before that used
     /// only simulated devices is simulated again, so they come back to where they were.
     pub real_devices: Option<Vec<String>>,
+    /// A replay's readings: each step that measures or acts takes its outcome and what it
+    /// measured from a recording, in the order the recording has them ([`feed`]).
+    pub feed: Option<Arc<feed::Feed>>,
 }
 
 impl Default for ExecOptions {
@@ -117,6 +123,7 @@ impl Default for ExecOptions {
             journal: None,
             ask: None,
             real_devices: None,
+            feed: None,
         }
     }
 }
@@ -233,6 +240,8 @@ struct RunState {
     reach_used: std::collections::BTreeMap<String, f64>,
     /// How many times each step has begun (its first attempts): the occurrence the journal names.
     occurrences: HashMap<u32, u64>,
+    /// What a step running now resolved its target to, for its end's description.
+    resolved: HashMap<u32, String>,
 }
 
 pub struct Executor<'a> {

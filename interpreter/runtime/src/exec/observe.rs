@@ -43,6 +43,11 @@ pub enum RunEvent {
         step: u32,
         attempt: u64,
         outcome: StepOutcome,
+        /// The step in words with what it resolved as it ran (`place plate at reader.handover
+        /// (120.0, 40.0, 85.0 mm in world) with r1`): what a replay compares.
+        what: String,
+        /// The device or place it is counted by (see [`super::feed`]): what a replay aligns.
+        subject: String,
     },
     Log {
         time: f64,
@@ -101,6 +106,9 @@ pub enum RunEvent {
     },
     /// A pick or a place ended (done or failed).
     Handled(Box<Handling>),
+    /// A step that acts on the cell or measures it ended: what it measured, or the failure the
+    /// run handled. What `labflow replay` feeds a run in place of live devices.
+    Reading(Box<super::feed::Reading>),
 }
 
 /// A pick or a place: where the arm was sent, how long it took, and how it ended.

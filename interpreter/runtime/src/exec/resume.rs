@@ -84,12 +84,20 @@ impl Executor<'_> {
     /// Runs one attempt of a step through the journal, when the run keeps one. The flag says the
     /// attempt was taken from the journal rather than run (nothing was sent to a device).
     pub(super) async fn journaled(&self, step: &Step, occurrence: u64, attempt: u64, start: impl FnOnce()) -> (Result<(), Outcome>, bool) {
-        let journal = match &self.options.journal {
-            Some(journal) if journaled(&step.kind) => journal.clone(),
-            _ => {
-                start();
-                return (self.step_once(step).await, false);
-            }
+        if !journaled(&step.kind) {
+            start();
+            return (self.step_once(step).await, false);
+        }
+        if let Some(feed) = self.options.feed.clone() {
+            let outcome = self.fed(step, &feed, start).await;
+            self.tell_reading(step, occurrence, attempt, &outcome);
+            return (outcome, false);
+        }
+        let Some(journal) = self.options.journal.clone() else {
+            start();
+            let outcome = self.step_once(step).await;
+            self.tell_reading(step, occurrence, attempt, &outcome);
+            return (outcome, false);
         };
         let again = self.simulate_again(step, &journal);
         match journal.past(step.id, occurrence, attempt) {
@@ -107,6 +115,7 @@ impl Executor<'_> {
                         return (Err(Outcome::Here(error)), false);
                     }
                 }
+                self.tell_reading(step, occurrence, attempt, &Ok(()));
                 return (Ok(()), false);
             }
             Past::Done(result) => return (self.apply(step, result).map_err(Outcome::Here), true),
@@ -121,7 +130,9 @@ impl Executor<'_> {
                 if again {
                     start();
                     let _ = self.simulate(step).await;
-                    return (Err(Outcome::Here(error)), false);
+                    let outcome = Err(Outcome::Here(error));
+                    self.tell_reading(step, occurrence, attempt, &outcome);
+                    return (outcome, false);
                 }
                 return (Err(Outcome::Here(error)), true);
             }
@@ -164,6 +175,7 @@ impl Executor<'_> {
         }
         start();
         let outcome = self.step_once(step).await;
+        self.tell_reading(step, occurrence, attempt, &outcome);
         let end = match &outcome {
             Ok(()) => Some(Record::Done { step: step.id, occurrence, attempt, time: self.now(), result: self.result_of(step) }),
             Err(Outcome::Here(error)) if error.kind().recoverable() => Some(Record::Failed {
@@ -186,7 +198,7 @@ impl Executor<'_> {
     }
 
     /// What a step that just ended measured, for the journal.
-    fn result_of(&self, step: &Step) -> Option<StepResult> {
+    pub(super) fn result_of(&self, step: &Step) -> Option<StepResult> {
         match &step.kind {
             StepKind::Localize { station, .. } => {
                 let name = self.station(station).ok()?;
@@ -225,7 +237,7 @@ impl Executor<'_> {
     }
 
     /// What a step done before changed in the run's state, applied without running it.
-    fn apply(&self, step: &Step, result: Option<StepResult>) -> Result<(), ExecError> {
+    pub(super) fn apply(&self, step: &Step, result: Option<StepResult>) -> Result<(), ExecError> {
         let missing =
             || ExecError::InDoubt(format!("the journal does not say what step {} (line {}) measured", step.id, step.location.line));
         // Only the steps that change the run's state have an arm; every other is a no-op here.

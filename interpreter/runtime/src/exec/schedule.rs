@@ -168,6 +168,8 @@ impl Executor<'_> {
                             StepOutcome::Failed { failure: error.kind().name().to_string(), reason: error.reason() }
                         }
                     },
+                    what: self.what(step),
+                    subject: self.subject(step),
                 });
             }
             if let Some(Ok(scripts)) = &self.scripts {

@@ -79,12 +79,14 @@ impl Executor<'_> {
                 Ok(self.devices.instrument(&station)?.action(action).await?)
             }
             StepKind::Pick { from, arm, item, .. } => {
-                let (target, station) = self.target(from)?;
+                let (target, station, text) = self.target(from)?;
+                self.resolved(step.id, text, &target);
                 let intent = Intent::Grip { arm: arm.clone(), item: Some(item.clone()), station, step: step.id };
                 self.handle(arm, &target, intent).await
             }
             StepKind::Place { at, arm, item } => {
-                let (target, station) = self.target(at)?;
+                let (target, station, text) = self.target(at)?;
+                self.resolved(step.id, text, &target);
                 let intent = Intent::Release { arm: arm.clone(), item: Some(item.clone()), station, step: step.id };
                 self.handle(arm, &target, intent).await
             }
@@ -112,6 +114,7 @@ impl Executor<'_> {
                     }
                     None => self.arm_speed(arm),
                 };
+                self.resolved(step.id, String::new(), &target);
                 self.move_arm(arm, &target, speed).await
             }
             StepKind::Scan { into, zone, camera } => {
