@@ -67,7 +67,7 @@ soundness:
 
 # Coverage-guided fuzzing of the parser and checker (needs a nightly toolchain and cargo-fuzz).
 fuzz:
-	cd fuzz && cargo +nightly fuzz run parse_check -- -max_total_time=300
+	cd fuzz && mkdir -p corpus/parse_check && cargo +nightly fuzz run parse_check corpus/parse_check seeds/parse_check -- -max_total_time=300
 
 clean:
 	$(CARGO) clean

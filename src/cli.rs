@@ -10,10 +10,18 @@ use labflow_check::{check_file, codes};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 
-/// Exit codes: 0 clean (warnings allowed), 1 errors in the input, 2 usage or I/O problems.
+/// Exit codes: 0 clean (warnings allowed), 1 errors in the input, 2 usage or I/O problems, 3 a
+/// run (or dry-run) the protocol stopped on purpose with `abort`.
 pub const EXIT_OK: i32 = 0;
 pub const EXIT_ERRORS: i32 = 1;
 pub const EXIT_USAGE: i32 = 2;
+pub const EXIT_ABORTED: i32 = 3;
+
+/// Whether a run ended at an `abort` of its protocol.
+#[cfg(feature = "runtime")]
+pub(crate) fn aborted(run: &labflow_runtime::exec::RunReport) -> bool {
+    run.failure.as_ref().is_some_and(|f| f.failure == labflow_runtime::exec::FailureKind::Aborted)
+}
 
 #[derive(Parser)]
 #[command(name = "labflow", version, about = "Check, plan and run robotic lab protocols written in the Lab language")]
@@ -561,7 +569,8 @@ pub(crate) fn parse_params(params: &[String]) -> Result<Vec<(String, String)>, S
 }
 
 #[cfg(feature = "runtime")]
-/// Checks, plans and dry-runs a file; exits 1 when the run stopped on an unhandled failure.
+/// Checks, plans and dry-runs a file; exits 1 when the run stopped on an unhandled failure, 3
+/// when it stopped at an `abort`.
 fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 {
     use labflow_check::plan::Rough;
     use labflow_drivers::sim::{Fault, HomographyFit};
@@ -774,7 +783,13 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
         // A run that stopped on a failure, put a plate outside its tolerance, missed a pick or
         // sorted a part into the wrong bin failed; so did one under a required rate.
         let below = required.is_some_and(|r| !meets_rate(&dryrun::summarize(std::slice::from_ref(&result)), r));
-        return if result.failed() || below { EXIT_ERRORS } else { EXIT_OK };
+        return if aborted(&result.run) {
+            EXIT_ABORTED
+        } else if result.failed() || below {
+            EXIT_ERRORS
+        } else {
+            EXIT_OK
+        };
     }
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let bar = (std::io::stderr().is_terminal() && request.format == Format::Human).then(|| {

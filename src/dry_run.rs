@@ -24,9 +24,10 @@ pub fn render_run(result: &DryRun, timeline: bool) -> String {
     if timeline && !result.run.timeline.is_empty() {
         let _ = writeln!(out, "{:>5}  {:>9}  {:>9}  {:<13} {:<28} line", "step", "start", "takes", "what", "devices");
         for entry in &result.run.timeline {
+            let iteration = if entry.iteration.is_empty() { String::new() } else { format!("  ({})", entry.iteration) };
             let _ = writeln!(
                 out,
-                "{:>5}  {:>9}  {:>9}  {:<13} {:<28} {}",
+                "{:>5}  {:>9}  {:>9}  {:<13} {:<28} {}{iteration}",
                 entry.step,
                 clock(entry.start),
                 clock(entry.duration),
@@ -110,6 +111,10 @@ pub fn render_run(result: &DryRun, timeline: bool) -> String {
         let _ = writeln!(out, "warning: {warning}");
     }
     match &result.run.failure {
+        // Stopped on purpose: not a failure of anything.
+        Some(f) if f.failure == labflow_runtime::exec::FailureKind::Aborted => {
+            let _ = writeln!(out, "{} ({}:{}, step {}); every device was stopped", f.reason, f.location.file, f.location.line, f.step);
+        }
         Some(f) => {
             let _ = writeln!(
                 out,

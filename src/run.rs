@@ -7,7 +7,7 @@
 //! grippers), the run. Ctrl-C, a refused command, a device's fault or a lost connection stops
 //! every device and names the step and its source line.
 
-use crate::cli::{checked_plan, parse_params, PlanRequest, EXIT_ERRORS, EXIT_OK, EXIT_USAGE};
+use crate::cli::{aborted, checked_plan, parse_params, PlanRequest, EXIT_ABORTED, EXIT_ERRORS, EXIT_OK, EXIT_USAGE};
 use crate::dry_run::clock;
 use crate::output::{errln, out, outln};
 use crate::render::Style;
@@ -215,6 +215,8 @@ pub fn run(file: &Path, cell: &Path, request: RunRequest, style: Style) -> i32 {
         }
         if success {
             EXIT_OK
+        } else if aborted(&result.run) {
+            EXIT_ABORTED
         } else {
             EXIT_ERRORS
         }
@@ -325,9 +327,11 @@ fn render(result: &CellRun) -> String {
     }
     match &run.failure {
         Some(f) => {
+            // An `abort` is the protocol's own stop, not a failure.
+            let head = if f.failure == labflow_runtime::exec::FailureKind::Aborted { "STOPPED" } else { "FAILED" };
             let _ = writeln!(
                 out,
-                "FAILED at step {} (`{}`, {}:{}): {}; every device was told to stop",
+                "{head} at step {} (`{}`, {}:{}): {}; every device was told to stop",
                 f.step, f.kind, f.location.file, f.location.line, f.reason
             );
             for s in &run.stop_failures {

@@ -303,9 +303,19 @@ pub enum StmtKind {
         cond: Expr,
         body: Body,
     },
+    /// `for VAR in LIST`, or `for (INDEX, VAR) in enumerate(LIST)`: the index counts the
+    /// elements from 0.
     For {
         var: Ident,
+        index: Option<Ident>,
         iter: Rhs,
+        body: Body,
+    },
+    /// `for VAR in START..END` (END excluded) or `for VAR in START..=END` (END included), over
+    /// counts.
+    ForRange {
+        var: Ident,
+        range: Range,
         body: Body,
     },
     If {
@@ -324,6 +334,11 @@ pub enum StmtKind {
     Assert {
         cond: Expr,
         message: Option<Expr>,
+    },
+    /// `abort MESSAGE`: the run stops here, on purpose; nothing after it runs and no `recover`
+    /// catches it.
+    Abort {
+        message: Expr,
     },
     Scan(Scan),
     Measure(Measure),
@@ -349,6 +364,16 @@ impl Rhs {
             Rhs::Measure(m) => m.span,
         }
     }
+}
+
+/// `START..END` or `START..=END` in a `for`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Range {
+    pub start: Expr,
+    pub end: Expr,
+    /// `..=`: the end is one of the values.
+    pub inclusive: bool,
+    pub span: Span,
 }
 
 /// `scan KIND on ZONE with CAMERA`.

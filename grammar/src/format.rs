@@ -428,7 +428,14 @@ impl Printer<'_> {
         let last_line = match &stmt.kind {
             StmtKind::Repeat { count, body } => self.nested(&format!("repeat {}", self.expr(count, 0)), body),
             StmtKind::RepeatUntil { cond, body } => self.nested(&format!("repeat until {}", self.expr(cond, 0)), body),
-            StmtKind::For { var, iter, body } => self.nested(&format!("for {} in {}", var.name, self.rhs(iter)), body),
+            StmtKind::For { var, index: None, iter, body } => self.nested(&format!("for {} in {}", var.name, self.rhs(iter)), body),
+            StmtKind::For { var, index: Some(index), iter, body } => {
+                self.nested(&format!("for ({}, {}) in enumerate({})", index.name, var.name, self.rhs(iter)), body)
+            }
+            StmtKind::ForRange { var, range, body } => {
+                let op = if range.inclusive { "..=" } else { ".." };
+                self.nested(&format!("for {} in {}{op}{}", var.name, self.expr(&range.start, 0), self.expr(&range.end, 0)), body)
+            }
             StmtKind::If { branches, else_body } => {
                 let mut closing = String::new();
                 for (i, (cond, body)) in branches.iter().enumerate() {
@@ -467,6 +474,7 @@ impl Printer<'_> {
             }
             StmtKind::Wait { duration } => format!("wait {}", self.expr(duration, 0)),
             StmtKind::WaitFor { trigger } => format!("wait for {}", self.expr(trigger, 0)),
+            StmtKind::Abort { message } => format!("abort {}", self.expr(message, 0)),
             StmtKind::Log { args } => {
                 let args: Vec<String> = args.iter().map(|a| self.expr(a, 0)).collect();
                 format!("log {}", args.join(", "))

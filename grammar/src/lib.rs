@@ -26,7 +26,7 @@ pub struct LabParser;
 pub const KEYWORDS: &[&str] = &[
     "use", "lab", "protocol", "script", "fn", "let", "goto", "localize", "using", "with", "pick", "from", "place", "at", "grip", "release",
     "move", "to", "repeat", "until", "for", "in", "if", "else", "scan", "on", "wait", "measure", "over", "frames", "reject", "failure",
-    "retry", "recover", "log", "assert", "and", "or", "not", "true", "false", "of", "action", "takes", "as",
+    "retry", "recover", "log", "assert", "abort", "and", "or", "not", "true", "false", "of", "action", "takes", "as",
 ];
 
 /// Names longer than this many characters are not compared for "did you mean": a typo search

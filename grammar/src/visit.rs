@@ -23,7 +23,10 @@ impl StmtKind {
     /// simple statement.
     pub fn bodies(&self) -> Vec<&Body> {
         match self {
-            StmtKind::Repeat { body, .. } | StmtKind::RepeatUntil { body, .. } | StmtKind::For { body, .. } => vec![body],
+            StmtKind::Repeat { body, .. }
+            | StmtKind::RepeatUntil { body, .. }
+            | StmtKind::For { body, .. }
+            | StmtKind::ForRange { body, .. } => vec![body],
             StmtKind::If { branches, else_body } => branches.iter().map(|(_, body)| body).chain(else_body.as_ref()).collect(),
             StmtKind::Let { .. }
             | StmtKind::Goto { .. }
@@ -37,6 +40,7 @@ impl StmtKind {
             | StmtKind::WaitFor { .. }
             | StmtKind::Log { .. }
             | StmtKind::Assert { .. }
+            | StmtKind::Abort { .. }
             | StmtKind::Scan(_)
             | StmtKind::Measure(_)
             | StmtKind::Action { .. } => Vec::new(),
@@ -46,7 +50,10 @@ impl StmtKind {
     /// [`StmtKind::bodies`], to change.
     pub fn bodies_mut(&mut self) -> Vec<&mut Body> {
         match self {
-            StmtKind::Repeat { body, .. } | StmtKind::RepeatUntil { body, .. } | StmtKind::For { body, .. } => vec![body],
+            StmtKind::Repeat { body, .. }
+            | StmtKind::RepeatUntil { body, .. }
+            | StmtKind::For { body, .. }
+            | StmtKind::ForRange { body, .. } => vec![body],
             StmtKind::If { branches, else_body } => branches.iter_mut().map(|(_, body)| body).chain(else_body.as_mut()).collect(),
             StmtKind::Let { .. }
             | StmtKind::Goto { .. }
@@ -60,6 +67,7 @@ impl StmtKind {
             | StmtKind::WaitFor { .. }
             | StmtKind::Log { .. }
             | StmtKind::Assert { .. }
+            | StmtKind::Abort { .. }
             | StmtKind::Scan(_)
             | StmtKind::Measure(_)
             | StmtKind::Action { .. } => Vec::new(),
@@ -408,9 +416,20 @@ macro_rules! make_visitor {
                     v.visit_expr(cond);
                     v.visit_body(body);
                 }
-                StmtKind::For { var, iter, body } => {
+                StmtKind::For { var, index, iter, body } => {
+                    // In source order: `for (index, var) in enumerate(iter)`.
+                    if let Some(index) = index {
+                        v.visit_ident(index);
+                    }
                     v.visit_ident(var);
                     v.visit_rhs(iter);
+                    v.visit_body(body);
+                }
+                StmtKind::ForRange { var, range, body } => {
+                    v.visit_ident(var);
+                    v.visit_span(& $($mut)? range.span);
+                    v.visit_expr(& $($mut)? range.start);
+                    v.visit_expr(& $($mut)? range.end);
                     v.visit_body(body);
                 }
                 StmtKind::If { branches, else_body } => {
@@ -435,6 +454,7 @@ macro_rules! make_visitor {
                         v.visit_expr(message);
                     }
                 }
+                StmtKind::Abort { message } => v.visit_expr(message),
                 StmtKind::Scan(scan) => v.visit_scan(scan),
                 StmtKind::Measure(measure) => v.visit_measure(measure),
                 StmtKind::Action { target } => v.visit_path(target),
@@ -569,11 +589,13 @@ mod tests {
             StmtKind::Repeat { .. } => "repeat",
             StmtKind::RepeatUntil { .. } => "repeat until",
             StmtKind::For { .. } => "for",
+            StmtKind::ForRange { .. } => "for range",
             StmtKind::If { .. } => "if",
             StmtKind::Wait { .. } => "wait",
             StmtKind::WaitFor { .. } => "wait for",
             StmtKind::Log { .. } => "log",
             StmtKind::Assert { .. } => "assert",
+            StmtKind::Abort { .. } => "abort",
             StmtKind::Scan(_) => "scan",
             StmtKind::Measure(_) => "measure",
             StmtKind::Action { .. } => "action",
@@ -624,6 +646,12 @@ protocol p(n: count = 2) {
   }
   scan qr on table with eye
   measure pls.pose over 5 frames reject iqr(1.5)
+  for i in 0..n {
+    log i
+  }
+  for (k, y) in enumerate([3]) {
+    abort "stop"
+  }
 }
 "#;
 
@@ -632,7 +660,7 @@ protocol p(n: count = 2) {
         let module = crate::parse(FileId(0), MODULE).expect("parses");
         let mut census = Census::default();
         census.visit_module(&module);
-        // Counted by hand from MODULE: 19 statements, one of each kind.
+        // Counted by hand from MODULE: 23 statements, at least one of each kind.
         let expected: BTreeMap<&str, usize> = [
             ("let", 1),
             ("repeat", 1),
@@ -640,11 +668,13 @@ protocol p(n: count = 2) {
             ("localize", 1),
             ("pick", 1),
             ("place", 1),
-            ("log", 1),
+            ("log", 2),
             ("repeat until", 1),
             ("grip", 1),
             ("release", 1),
-            ("for", 1),
+            ("for", 2),
+            ("for range", 1),
+            ("abort", 1),
             ("move", 1),
             ("if", 1),
             ("wait", 1),
@@ -657,13 +687,14 @@ protocol p(n: count = 2) {
         .into_iter()
         .collect();
         assert_eq!(census.statements, expected);
-        assert_eq!(census.statements.values().sum::<usize>(), 19);
+        assert_eq!(census.statements.values().sum::<usize>(), 23);
         // The expressions, by hand: `2`; `5 mm`; `n`; `s`; `s`; `rack`; `s.handover` and `s`;
         // `"stopped"`, `n`; `d > 3 mm`, `d`, `3 mm`; `[1, 2]`, `1`, `2`; `pose(x: 1 mm) in
         // world`, `pose(x: 1 mm)`, `pose`, `1 mm`; `10 mm/s`; `d > 1 mm`, `d`, `1 mm`; `1 s`;
         // `d > 2 mm`, `d`, `2 mm`; `go`; `d > 0 mm`, `d`, `0 mm`, `"positive"`; `1` (retry);
-        // `table`; `pls.pose`, `pls`; `5`; `iqr(1.5)`, `iqr`, `1.5`: 41.
-        assert_eq!(census.expressions, 41);
+        // `table`; `pls.pose`, `pls`; `5`; `iqr(1.5)`, `iqr`, `1.5`; `0`, `n`, `i`; `[3]`, `3`,
+        // `"stop"`: 47.
+        assert_eq!(census.expressions, 47);
     }
 
     /// Shifts every span by one, as the incremental reparse does after an edit before them.
@@ -699,8 +730,8 @@ protocol p(n: count = 2) {
         let Some(Item::Protocol(p)) = module.items.first() else { panic!("a protocol") };
         let counts: Vec<usize> = p.body.stmts.iter().map(|s| s.kind.bodies().len()).collect();
         // let, repeat (its body; `recover` is the statement's), repeat until, for, if with two
-        // branches and an else, scan, measure.
-        assert_eq!(counts, [0, 1, 1, 1, 3, 0, 0]);
+        // branches and an else, scan, measure, for over a range, for over `enumerate`.
+        assert_eq!(counts, [0, 1, 1, 1, 3, 0, 0, 1, 1]);
         assert!(!p.body.stmts[0].kind.has_body() && p.body.stmts[4].kind.has_body());
     }
 }

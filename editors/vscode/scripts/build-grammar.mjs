@@ -25,7 +25,7 @@ const OUT = join(here, "..", "syntaxes", "lab.tmLanguage.json");
 
 // The language's reserved words, as in `labflow_grammar::KEYWORDS` (a test checks they agree).
 // Each belongs to one highlighting group.
-export const CONTROL_KEYWORDS = ["repeat", "until", "for", "in", "if", "else", "on", "failure", "retry", "recover", "wait"];
+export const CONTROL_KEYWORDS = ["repeat", "until", "for", "in", "if", "else", "on", "failure", "retry", "recover", "wait", "abort"];
 export const STEP_KEYWORDS = [
   "goto", "localize", "using", "with", "pick", "from", "place", "at", "grip", "release", "move", "to",
   "scan", "measure", "over", "frames", "reject", "log", "assert",

@@ -173,6 +173,7 @@ fn is_keyword(rule: Rule) -> bool {
             | Rule::kw_repeat
             | Rule::kw_until
             | Rule::kw_for
+            | Rule::kw_abort
             | Rule::kw_in
             | Rule::kw_if
             | Rule::kw_else
@@ -627,10 +628,35 @@ impl<'s> Builder<'s> {
                 StmtKind::RepeatUntil { cond, body }
             }
             Rule::for_stmt => {
-                let var = self.ident(c.expect(self)?);
-                let iter = self.rhs(c.expect(self)?)?;
-                let body = self.body(c.expect(self)?)?;
-                StmtKind::For { var, iter, body }
+                let head = c.expect(self)?;
+                match head.as_rule() {
+                    Rule::for_pair => {
+                        let mut names = Children::new(head);
+                        let index = self.ident(names.expect(self)?);
+                        let var = self.ident(names.expect(self)?);
+                        let mut enumerated = Children::new(c.expect(self)?);
+                        let iter = self.rhs(enumerated.expect(self)?)?;
+                        let body = self.body(c.expect(self)?)?;
+                        StmtKind::For { var, index: Some(index), iter, body }
+                    }
+                    _ => {
+                        let var = self.ident(head);
+                        let iter = c.expect(self)?;
+                        if iter.as_rule() == Rule::range {
+                            let span = self.span(&iter);
+                            let mut parts = Children::new(iter);
+                            let start = self.expr(parts.expect(self)?)?;
+                            let inclusive = parts.expect(self)?.as_str() == "..=";
+                            let end = self.expr(parts.expect(self)?)?;
+                            let body = self.body(c.expect(self)?)?;
+                            StmtKind::ForRange { var, range: Range { start, end, inclusive, span }, body }
+                        } else {
+                            let iter = self.rhs(iter)?;
+                            let body = self.body(c.expect(self)?)?;
+                            StmtKind::For { var, index: None, iter, body }
+                        }
+                    }
+                }
             }
             Rule::if_stmt => {
                 let cond = self.expr(c.expect(self)?)?;
@@ -663,6 +689,7 @@ impl<'s> Builder<'s> {
                 };
                 StmtKind::Assert { cond, message }
             }
+            Rule::abort_stmt => StmtKind::Abort { message: self.expr(c.expect(self)?)? },
             Rule::scan_expr => StmtKind::Scan(self.scan(pair)?),
             Rule::measure_expr => StmtKind::Measure(self.measure(pair)?),
             Rule::action_stmt => {
@@ -727,5 +754,74 @@ impl<'s> Builder<'s> {
             }
         }
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::ast::*;
+    use crate::span::FileId;
+
+    /// The statements of the one protocol in `body`.
+    fn statements(body: &str) -> Vec<StmtKind> {
+        let module = crate::parse(FileId(0), &format!("protocol p() {{\n{body}\n}}")).unwrap_or_else(|d| panic!("{}", d.message));
+        let Some(Item::Protocol(p)) = module.items.into_iter().next() else { panic!("a protocol") };
+        p.body.stmts.into_iter().map(|s| s.kind).collect()
+    }
+
+    fn name(expr: &Expr) -> &str {
+        match &expr.kind {
+            ExprKind::Name(n) | ExprKind::Number(n) => n,
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn abort_takes_its_reason() {
+        let [StmtKind::Abort { message }] = &statements("abort \"no tips left\"")[..] else { panic!("one abort") };
+        assert_eq!(message.kind, ExprKind::Text("no tips left".into()));
+        // A keyword now: not a name.
+        assert!(crate::parse(FileId(0), "protocol p() { let abort = 1 }").is_err());
+    }
+
+    #[test]
+    fn ranges_are_exclusive_or_inclusive() {
+        let kinds = statements("for i in 0..n { log i }\nfor j in 1..=3 { }\nfor k in n - 1..n + 1 { }\nfor x in xs { }");
+        let [StmtKind::ForRange { var, range, body }, StmtKind::ForRange { range: inclusive, .. }, StmtKind::ForRange { range: sums, .. }, StmtKind::For { index: None, .. }] =
+            &kinds[..]
+        else {
+            panic!("{kinds:?}")
+        };
+        assert_eq!((var.name.as_str(), name(&range.start), name(&range.end), range.inclusive, body.stmts.len()), ("i", "0", "n", false, 1));
+        assert_eq!((name(&inclusive.start), name(&inclusive.end), inclusive.inclusive), ("1", "3", true));
+        assert!(matches!(sums.start.kind, ExprKind::Binary { op: BinaryOp::Sub, .. }), "{:?}", sums.start);
+        assert!(matches!(sums.end.kind, ExprKind::Binary { op: BinaryOp::Add, .. }), "{:?}", sums.end);
+    }
+
+    #[test]
+    fn enumerate_binds_an_index_and_an_element() {
+        let kinds = statements("for (i, s) in enumerate(stations) { log i, s }\nfor (n, d) in enumerate(scan qr on table with cam) { }");
+        let [StmtKind::For { var, index: Some(index), iter: Rhs::Expr(list), .. }, StmtKind::For { iter: Rhs::Scan(_), index: Some(_), .. }] =
+            &kinds[..]
+        else {
+            panic!("{kinds:?}")
+        };
+        assert_eq!((index.name.as_str(), var.name.as_str(), name(list)), ("i", "s", "stations"));
+    }
+
+    #[test]
+    fn malformed_loops_are_syntax_errors() {
+        for text in [
+            "for i in 0.. { }",
+            "for i in ..3 { }",
+            "for i in 0...3 { }",
+            "for (i, s) in stations { }",
+            "for (i) in enumerate(xs) { }",
+            "for (i, s, t) in enumerate(xs) { }",
+            "abort",
+        ] {
+            let error = crate::parse(FileId(0), &format!("protocol p() {{ {text} }}")).expect_err(text);
+            assert_eq!(error.code, "E0001", "{text}");
+        }
     }
 }

@@ -521,10 +521,18 @@ impl Context<'_> {
             }
             StepKind::Repeat { count, .. } => self.eval_reads(count, &mut c.reads),
             StepKind::RepeatUntil { condition, .. } => self.eval_reads(condition, &mut c.reads),
-            StepKind::ForEach { var, list, .. } => {
+            StepKind::ForEach { var, index, list, .. } => {
                 c.write(Resource::Var(var.clone()));
+                c.writes.extend(index.iter().map(|i| Resource::Var(i.clone())));
                 self.eval_reads(list, &mut c.reads);
             }
+            StepKind::ForRange { var, start, end, .. } => {
+                c.write(Resource::Var(var.clone()));
+                self.eval_reads(start, &mut c.reads);
+                self.eval_reads(end, &mut c.reads);
+            }
+            // The run stops here: nothing runs beside it, and nothing after it starts.
+            StepKind::Abort { .. } => return Claims::barrier(),
             StepKind::If { branches, .. } => branches.iter().for_each(|b| self.eval_reads(&b.condition, &mut c.reads)),
         }
         for body in kind.bodies() {

@@ -188,7 +188,7 @@ pub const CODES: &[CodeDoc] = &[
     doc(
         "E0208",
         "missing unit",
-        "A plain number is used where a quantity with a unit is needed. `10` could be millimetres or metres; the language makes you say.",
+        "A plain number is used where a quantity with a unit is needed, or added to or subtracted from one. `10` could be millimetres or metres; the language makes you say. A count (a loop index, `n - 1`) has no unit either: it counts, and scales a quantity by multiplying it (`i * 9 mm`), never by adding to it.",
         "probe { tip: 10 }",
         "Add the unit: `tip: 10 mm`.",
     ),
@@ -394,6 +394,20 @@ pub const CODES: &[CodeDoc] = &[
         "A branch's condition is known at check time: `if false { ... }`, or an `else` (or `else if`) after a condition that is always true. The block is checked all the same (names, units, types and state), but it never runs.",
         "if true { log \"on\" } else { wait 5 s }",
         "Remove the dead branch or the constant condition.",
+    ),
+    doc(
+        "W0706",
+        "code never runs",
+        "Statements follow an `abort` in their block (or a statement every path through which ends in one, such as an `if` whose branches all abort). The run stops at the `abort`, so they never run. They are checked for names, types and units all the same, but not for the state of the cell, which no run reaches them in.",
+        "abort \"no tips left\"\nlog \"done\"",
+        "Remove the statements after the `abort`, or put the `abort` in a branch (`if tips == 0 { abort \"no tips left\" }`).",
+    ),
+    doc(
+        "W0707",
+        "empty range",
+        "A `for` over a range whose bounds are known at check time holds no value: `START..END` stops before END, so `3..3` is empty, and a range counts up, so `5..1` (or `5..=1`) is empty too. The body never runs; it is checked all the same.",
+        "for i in 5..1 { log i }",
+        "Write the bounds in increasing order (`1..=5`), or include the end with `..=` (`3..=3` is the one value 3).",
     ),
 ];
 

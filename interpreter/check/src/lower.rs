@@ -181,6 +181,8 @@ impl<'a> Lowering<'a> {
             | StmtKind::WaitFor { .. }
             | StmtKind::Log { .. }
             | StmtKind::Assert { .. }
+            | StmtKind::Abort { .. }
+            | StmtKind::ForRange { .. }
             | StmtKind::Scan(_)
             | StmtKind::Measure(_)
             | StmtKind::Action { .. } => None,
@@ -248,7 +250,7 @@ impl<'a> Lowering<'a> {
                 let body = self.body(body);
                 StepKind::RepeatUntil { condition: self.expr(cond), body }
             }
-            StmtKind::For { var, iter, body } => {
+            StmtKind::For { var, index, iter, body } => {
                 let (list, origin) = match (iter, hidden_list) {
                     (_, Some((hidden, origin))) => (Expr::Var { name: hidden }, origin),
                     (Rhs::Expr(e), None) => {
@@ -258,10 +260,22 @@ impl<'a> Lowering<'a> {
                     }
                     (_, None) => (Expr::List { items: Vec::new() }, BTreeSet::new()),
                 };
-                self.locals.push(HashMap::from([(var.name.clone(), Binding { local: Local::Var, origin })]));
+                let mut scope = HashMap::from([(var.name.clone(), Binding { local: Local::Var, origin })]);
+                if let Some(index) = index {
+                    // A count reads nothing.
+                    scope.insert(index.name.clone(), Binding { local: Local::Var, origin: BTreeSet::new() });
+                }
+                self.locals.push(scope);
                 let body = self.body(body);
                 self.locals.pop();
-                StepKind::ForEach { var: var.name.clone(), list, body }
+                StepKind::ForEach { var: var.name.clone(), index: index.as_ref().map(|i| i.name.clone()), list, body }
+            }
+            StmtKind::ForRange { var, start, end, inclusive, body } => {
+                let (start, end) = (self.expr(start), self.expr(end));
+                self.locals.push(HashMap::from([(var.name.clone(), Binding { local: Local::Var, origin: BTreeSet::new() })]));
+                let body = self.body(body);
+                self.locals.pop();
+                StepKind::ForRange { var: var.name.clone(), start, end, inclusive: *inclusive, body }
             }
             StmtKind::If { branches, else_body } => {
                 let branches = branches.iter().map(|(c, b)| Branch { condition: self.expr(c), body: self.body(b) }).collect();
@@ -274,6 +288,7 @@ impl<'a> Lowering<'a> {
             StmtKind::Assert { cond, message } => {
                 StepKind::Assert { condition: self.expr(cond), message: message.as_ref().map(|m| self.expr(m)) }
             }
+            StmtKind::Abort { message } => StepKind::Abort { message: self.expr(message) },
             StmtKind::Scan(scan) => self.scan(scan, None),
             StmtKind::Measure(measure) => self.measure(measure, None),
             StmtKind::Action { target } => {

@@ -18,8 +18,10 @@ use serde::{Deserialize, Serialize};
 
 /// The plan format; a reader refuses any other. Version 2: the lab's forces are newtons (version 1
 /// carried thousandths of a newton where it said newtons, so a version-1 plan must never be read
-/// as this one), and every arm carries its speed and force limits.
-pub const FORMAT: &str = "labflow-plan/2";
+/// as this one), and every arm carries its speed and force limits. Version 3: `abort` steps,
+/// `for` over ranges, and the index of `enumerate` on a `for` (which a version-2 reader would
+/// drop without a word, leaving the index unbound).
+pub const FORMAT: &str = "labflow-plan/3";
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Plan {
@@ -193,8 +195,24 @@ pub enum StepKind {
     },
     ForEach {
         var: String,
+        /// `for (index, var) in enumerate(list)`: the variable that counts the elements from 0.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        index: Option<String>,
         list: Expr,
         body: Vec<Step>,
+    },
+    /// `for var in start..end` (`end` excluded) or `start..=end` (`inclusive`), over counts.
+    ForRange {
+        var: String,
+        start: Expr,
+        end: Expr,
+        inclusive: bool,
+        body: Vec<Step>,
+    },
+    /// `abort message`: the run stops here on purpose, with its reason; no retry or `recover`
+    /// catches it.
+    Abort {
+        message: Expr,
     },
     If {
         branches: Vec<Branch>,
@@ -374,7 +392,10 @@ impl StepKind {
     /// The nested bodies of a compound step.
     pub fn bodies(&self) -> Vec<&Vec<Step>> {
         match self {
-            StepKind::Repeat { body, .. } | StepKind::RepeatUntil { body, .. } | StepKind::ForEach { body, .. } => vec![body],
+            StepKind::Repeat { body, .. }
+            | StepKind::RepeatUntil { body, .. }
+            | StepKind::ForEach { body, .. }
+            | StepKind::ForRange { body, .. } => vec![body],
             StepKind::If { branches, otherwise } => {
                 let mut bodies: Vec<&Vec<Step>> = branches.iter().map(|b| &b.body).collect();
                 if let Some(o) = otherwise {
@@ -396,7 +417,8 @@ impl StepKind {
             | StepKind::Scan { .. }
             | StepKind::Measure { .. }
             | StepKind::Log { .. }
-            | StepKind::Assert { .. } => Vec::new(),
+            | StepKind::Assert { .. }
+            | StepKind::Abort { .. } => Vec::new(),
         }
     }
 
@@ -420,6 +442,8 @@ impl StepKind {
             StepKind::Repeat { .. } => "repeat",
             StepKind::RepeatUntil { .. } => "repeat until",
             StepKind::ForEach { .. } => "for",
+            StepKind::ForRange { .. } => "for range",
+            StepKind::Abort { .. } => "abort",
             StepKind::If { .. } => "if",
         }
     }

@@ -282,12 +282,14 @@ pub enum StmtKind {
     Move { arm: Ident, to: Expr, speed: Option<Expr> },
     Repeat { count: Expr, body: Body },
     RepeatUntil { cond: Expr, body: Body },
-    For { var: Ident, iter: Rhs, body: Body },
+    For { var: Ident, index: Option<Ident>, iter: Rhs, body: Body },
+    ForRange { var: Ident, start: Expr, end: Expr, inclusive: bool, body: Body },
     If { branches: Vec<(Expr, Body)>, else_body: Option<Body> },
     Wait { duration: Expr },
     WaitFor { trigger: Expr },
     Log { args: Vec<Expr> },
     Assert { cond: Expr, message: Option<Expr> },
+    Abort { message: Expr },
     Scan(Scan),
     Measure(Measure),
     Action { target: Path },
@@ -417,6 +419,10 @@ impl Stmt {
                 exprs.extend(rhs_exprs(iter));
                 bodies.push(body);
             }
+            StmtKind::ForRange { start, end, body, .. } => {
+                exprs.extend([start, end]);
+                bodies.push(body);
+            }
             StmtKind::If { branches, else_body } => {
                 for (cond, body) in branches {
                     exprs.push(cond);
@@ -426,6 +432,7 @@ impl Stmt {
             }
             StmtKind::Wait { duration } => exprs.push(duration),
             StmtKind::WaitFor { trigger } => exprs.push(trigger),
+            StmtKind::Abort { message } => exprs.push(message),
             StmtKind::Log { args } => exprs.extend(args.iter()),
             StmtKind::Assert { cond, message } => exprs.extend([Some(cond), message.as_ref()].into_iter().flatten()),
             StmtKind::Scan(scan) => exprs.push(&scan.zone),

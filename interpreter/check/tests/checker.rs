@@ -558,3 +558,130 @@ fn a_scanner_fuses_the_nearest_marker_or_all_of_them() {
     assert_eq!(d.message, "a scanner fuses \"nearest\" or \"all\", not \"alll\"");
     assert_eq!(d.hint.as_deref(), Some("did you mean \"all\"?"));
 }
+
+// --- abort, ranges and enumerate --------------------------------------------------------------
+
+#[test]
+fn abort_ends_its_path() {
+    check(&with(CELL, "protocol p() { abort \"stop\" }"), &[]);
+    check(&with(CELL, "protocol p() { abort 5 }"), &["E0201"]);
+    // What follows never runs: reported once, and nothing in it can fail or be in a wrong state.
+    check(&with(CELL, "protocol p() { abort \"stop\"\n move r1 to rack.at\n pick plate: microplate_96 from rack with r1 }"), &["W0706"]);
+    // Names and types are still checked there.
+    check(&with(CELL, "protocol p() { abort \"stop\"\n wait 5 mm }"), &["W0706", "E0202"]);
+    // Branches that all abort end the path too; one that does not keeps it going.
+    check(&with(CELL, "protocol p(ok: bool = true) { if ok { abort \"a\" } else { abort \"b\" }\n log \"after\" }"), &["W0706"]);
+    check(&with(CELL, "protocol p(ok: bool = true) { if ok { abort \"a\" }\n log \"after\" }"), &[]);
+    // A `recover` never catches an abort: nothing in the statement can fail.
+    check(&with(CELL, "protocol p() { abort \"stop\" recover { log \"never\" } }"), &["W0602"]);
+    // A loop whose body aborts.
+    check(&with(CELL, "protocol p(n: count = 2) { repeat n { abort \"stop\" }\n for i in 0..n { abort \"stop\" } }"), &[]);
+}
+
+#[test]
+fn abort_keeps_a_frame_from_being_used_unlocalized() {
+    // The path on which `a` is not localized ends at the abort: no E0302 at the place.
+    let guarded = VISIT_A.replace(
+        "localize a using cv + touch with r1",
+        "if ready { localize a using cv + touch with r1 } else { abort \"not localized\" }",
+    );
+    let guarded = guarded.replace("protocol p()", "protocol p(ready: bool = true)");
+    check(&with(MOBILE, &guarded), &[]);
+    let unguarded = guarded.replace("abort \"not localized\"", "log \"not localized\"");
+    let checked = labflow_check::check("t.lab", &with(MOBILE, &unguarded), None, &NoFiles);
+    let codes: Vec<&str> = checked.diagnostics.iter().map(|d| d.code).collect();
+    assert!(codes.contains(&"E0302"), "{codes:?}");
+}
+
+#[test]
+fn a_range_index_is_a_count() {
+    check(&with(CELL, "protocol p() { for i in 0..3 { log i } }"), &[]);
+    check(&with(CELL, "protocol p(n: count = 4) { for i in 1..=n { log i + 1, 2 * i, n - 1\n wait i * 1 s\n assert i <= n } }"), &[]);
+    // The index is not followed value by value: a branch on it is neither always nor never taken.
+    check(&with(CELL, "protocol p() { for i in 0..3 { if i < 2 { log \"early\" } } }"), &[]);
+    // Units do not mix with a count.
+    check(&with(CELL, "protocol p() { for i in 0..3 { wait i + 1 s } }"), &["E0208"]);
+    check(&with(CELL, "protocol p() { for i in 0..3 { if i < 5 mm { log i } } }"), &["E0201"]);
+    // It is in scope in its body only.
+    check(&with(CELL, "protocol p() { for i in 0..3 { }\n log i }"), &["E0101"]);
+}
+
+#[test]
+fn a_range_has_count_bounds_in_order() {
+    check(&with(CELL, "protocol p() { for i in 0 mm..3 { } }"), &["E0201"]);
+    check(&with(CELL, "protocol p() { for i in 1.5..3 { } }"), &["E0201"]);
+    check(&with(CELL, "protocol p() { for i in 0..\"3\" { } }"), &["E0201"]);
+    check(&with(CELL, "protocol p(n: count = 1) { for i in n - 2..3 { } }"), &["E0205"]);
+    // Empty or reversed, when known: a warning, and the body is checked as one that never runs.
+    check(&with(CELL, "protocol p() { for i in 5..1 { log i } }"), &["W0707"]);
+    check(&with(CELL, "protocol p() { for i in 3..3 { log i } }"), &["W0707"]);
+    check(&with(CELL, "protocol p() { for i in 5..=1 { wait 5 mm } }"), &["W0707", "E0202"]);
+    check(&with(CELL, "protocol p() { for i in 3..=3 { log i } }"), &[]);
+    // More iterations than a run may take.
+    check(&with(CELL, "protocol p() { for i in 0..100000000 { log i } }"), &["E0205"]);
+}
+
+#[test]
+fn the_state_is_followed_through_ranges() {
+    let handled = |body: &str| format!("protocol p(n: count = 2) {{ repeat 1 {{ {body} }} recover {{ log \"stopped\" }} }}");
+    // Picked and placed each time: fine, for a known range, a long one and an unknown one.
+    for range in ["0..2", "0..1000000", "0..n", "1..=n"] {
+        let body = format!("for i in {range} {{ pick plate: microplate_96 from rack with r1\n place plate at shelf with r1 }}");
+        check(&with(CELL, &handled(&body)), &[]);
+    }
+    // Picked each time, never placed: the second iteration's pick finds the gripper full.
+    for range in ["0..2", "0..n", "0..1000000"] {
+        let body = format!("for i in {range} {{ pick plate: microplate_96 from rack with r1 }}");
+        check(&with(CELL, &handled(&body)), &["E0402"]);
+    }
+    // One iteration only: nothing is picked twice.
+    check(&with(CELL, &handled("for i in 0..1 { pick plate: microplate_96 from rack with r1 }")), &[]);
+}
+
+#[test]
+fn enumerate_counts_the_elements() {
+    check(&with(CELL, "protocol p() { for (i, d) in enumerate([1 mm, 2 mm]) { wait i * 1 s\n log d + 1 mm, i + 1 } }"), &[]);
+    check(&with(CELL, "protocol p() { for (i, d) in enumerate([1 mm]) { log i + d } }"), &["E0208"]);
+    check(&with(CELL, "protocol p() { for (i, d) in enumerate(5) { } }"), &["E0201"]);
+    check(&with(CELL, "protocol p() { for (i, d) in enumerate([1]) { }\n log i }"), &["E0101"]);
+}
+
+#[test]
+fn ranges_enumerate_and_abort_lower_to_their_steps() {
+    use labflow_check::plan::{Expr, Plan, PlanValue, StepKind};
+    let source = with(
+        CELL,
+        "protocol p(n: count = 3, ok: bool = true) {\n for i in 1..=n { log i }\n for (k, d) in enumerate([1 mm, 2 mm]) { log k, d }\n for j in 0..2 { log j }\n if not ok { abort \"not ok\" }\n}",
+    );
+    let checked = labflow_check::check("t.lab", &source, None, &NoFiles);
+    assert!(checked.diagnostics.is_empty(), "{:?}", checked.diagnostics);
+    let plan = checked.plan(None, &[]).expect("plans");
+    let [range, enumerate, known, branch] = &plan.steps[..] else { panic!("{:#?}", plan.steps) };
+    // The bounds stay expressions over parameters: the plan is as long as the protocol.
+    let StepKind::ForRange { var, start, end, inclusive: true, body } = &range.kind else { panic!("{:?}", range.kind) };
+    assert_eq!(var, "i");
+    assert_eq!(start, &Expr::Const { value: PlanValue::Count { value: 1 } });
+    assert_eq!(end, &Expr::Param { name: "n".into() });
+    assert_eq!(body.len(), 1);
+    assert!(matches!(&body[0].kind, StepKind::Log { args } if args == &[Expr::Var { name: "i".into() }]), "{:?}", body[0].kind);
+    let StepKind::ForEach { var, index: Some(index), .. } = &enumerate.kind else { panic!("{:?}", enumerate.kind) };
+    assert_eq!((var.as_str(), index.as_str()), ("d", "k"));
+    assert!(matches!(&known.kind, StepKind::ForRange { inclusive: false, .. }), "{:?}", known.kind);
+    let StepKind::If { branches, .. } = &branch.kind else { panic!("{:?}", branch.kind) };
+    let abort = &branches[0].body[0];
+    assert_eq!(abort.kind, StepKind::Abort { message: Expr::Const { value: PlanValue::Text { value: "not ok".into() } } });
+    // An abort runs alone: nothing beside it, nothing after it starts before it ends.
+    assert!(abort.barrier);
+    let json = serde_json::to_string(&plan).expect("serializes");
+    for part in [r#""step":"for_range""#, r#""index":"k""#, r#""step":"abort""#, r#""inclusive":true"#] {
+        assert!(json.contains(part), "{part} in {json}");
+    }
+    assert_eq!(Plan::from_json(&json).expect("reads back"), plan);
+}
+
+#[test]
+fn enumerate_outside_a_pair_says_how_it_is_written() {
+    let checked = labflow_check::check("t.lab", &with(CELL, "protocol p() { for x in enumerate([1]) { } }"), None, &NoFiles);
+    let d = checked.diagnostics.iter().find(|d| d.code == "E0101").expect("an unknown function");
+    assert!(d.hint.as_deref().is_some_and(|h| h.contains("for (i, x) in enumerate(LIST)")), "{d:?}");
+}

@@ -108,5 +108,7 @@ fn classify(source: &str, failure: &Failure) -> Verdict {
         FailureKind::Mistake => Verdict::Sound(Outcome::Mistake(failure.reason.clone())),
         FailureKind::DeviceFault => unsound("a device reported a fault"),
         FailureKind::Cancelled => unsound("the run was cancelled"),
+        // The generator writes no `abort`, so none can stop a run it made.
+        FailureKind::Aborted => unsound("the run was aborted"),
     }
 }

@@ -888,3 +888,53 @@ fn an_observer_is_told_each_attempt_log_and_localization_as_the_report_has_them(
         .collect();
     assert_eq!(stations, ["pipetting", "sealer", "reader"]);
 }
+
+#[test]
+fn ranges_and_enumerate_run_their_iterations_with_the_index_bound() {
+    let plan = plan_source(
+        "protocol p(n: count = 2) {\n  for i in 0..3 { log \"i\", i }\n  for j in 1..=n { log \"j\", j }\n  for e in n..n { log \"never\" }\n  for (k, x) in enumerate([10 mm, 20 mm]) { log k, x, k * 2 + 1 }\n  log \"i\", 7\n}",
+    );
+    let result = run(&plan, SimConfig::default());
+    assert!(result.run.failure.is_none(), "{:?}", result.run.failure);
+    let logs: Vec<&str> = result.run.logs.iter().map(|l| l.text.as_str()).collect();
+    // `0..3` leaves 3 out, `1..=n` takes n, `n..n` is empty; each index gone after its loop.
+    assert_eq!(logs, ["i 0", "i 1", "i 2", "j 1", "j 2", "0 10 mm 1", "1 20 mm 3", "i 7"]);
+}
+
+#[test]
+fn the_timeline_names_each_steps_iteration() {
+    let source = format!(
+        "{TWO_ARMS}\nprotocol p() {{\n  for i in 0..2 {{\n    for (k, x) in enumerate([0 mm, 20 mm]) {{\n      move a to pose(x: 400 mm + i * 50 mm + x, z: 300 mm) in world recover {{ log \"stopped\" }}\n    }}\n  }}\n  move b to pose(x: 600 mm, z: 300 mm) in world recover {{ log \"stopped\" }}\n}}"
+    );
+    let result = run(&plan_source(&source), SimConfig::default());
+    assert!(result.run.failure.is_none(), "{:?}", result.run.failure);
+    // `b`'s move runs beside `a`'s loop; it is in none.
+    let of = |arm: &str| result.run.timeline.iter().filter(|e| e.devices == arm).map(|e| e.iteration.as_str()).collect::<Vec<_>>();
+    assert_eq!(of("a"), ["i = 0, k = 0", "i = 0, k = 1", "i = 1, k = 0", "i = 1, k = 1"]);
+    assert_eq!(of("b"), [""]);
+    // The outer loop once, the inner one once per outer iteration, four moves in it, one after.
+    assert_eq!(result.run.steps, 1 + 2 + 4 + 1);
+}
+
+#[test]
+fn an_abort_stops_the_run_on_purpose_and_no_recover_catches_it() {
+    let source = format!(
+        "{TWO_ARMS}\nprotocol p(tips: count = 0) {{\n  log \"before\"\n  repeat 2 {{\n    move a to pose(x: 400 mm, z: 300 mm) in world\n    if tips == 0 {{\n      abort \"no tips left\"\n    }}\n  }} on failure retry 2 recover {{\n    log \"caught\"\n  }}\n  log \"after\"\n}}"
+    );
+    let result = run(&plan_source(&source), SimConfig::default());
+    let failure = result.run.failure.as_ref().expect("the run stops");
+    assert_eq!(failure.failure.name(), "aborted");
+    assert_eq!((failure.kind, failure.reason.as_str(), failure.recoverable), ("abort", "aborted: no tips left", false));
+    assert_eq!(failure.location.line, line_of(&source, "abort \"no tips left\""));
+    // The move before it ran, once: no retry, no recover, nothing after it.
+    let logs: Vec<&str> = result.run.logs.iter().map(|l| l.text.as_str()).collect();
+    assert_eq!(logs, ["before", &format!("aborted: no tips left (line {})", failure.location.line)]);
+    assert_eq!((result.run.retries, result.run.recovered), (0, 0));
+    assert_eq!(result.run.timeline.iter().filter(|e| e.kind == "move").count(), 1);
+    assert!(!result.success && result.failed());
+    // In JSON: the kind and the reason with the line.
+    let json = serde_json::to_value(&result.run).expect("serializes");
+    assert_eq!(json["failure"]["failure"], "aborted");
+    assert_eq!(json["failure"]["reason"], "aborted: no tips left");
+    assert_eq!(json["failure"]["location"]["line"], failure.location.line);
+}

@@ -8,17 +8,38 @@ impl Checker<'_> {
     pub(super) fn block(&mut self, body: &Body, state: State) -> State {
         self.scopes.push(HashMap::new());
         let mut state = state;
-        for stmt in &body.stmts {
+        let mut reported = false;
+        for (i, stmt) in body.stmts.iter().enumerate() {
+            let reachable = !state.is_unreachable();
             state = self.stmt(stmt, state);
+            // Every path through this statement ends in it (an `abort`, or branches that all
+            // abort): what follows in the block never runs. Still checked, from no state.
+            if reachable && state.is_unreachable() && !reported {
+                if let (Some(next), Some(last)) = (body.stmts.get(i + 1), body.stmts.last()) {
+                    reported = true;
+                    self.diagnostics.push(
+                        Diagnostic::warning(
+                            "W0706",
+                            "this code never runs: the run stops before it",
+                            next.span.to(last.span),
+                            "unreachable",
+                        )
+                        .with_label(stmt.head_span, "every path ends here")
+                        .with_hint("remove it, or leave a path that does not end in `abort`"),
+                    );
+                }
+            }
         }
         self.scopes.pop();
         state
     }
 
-    /// A block run with one extra binding (a loop variable).
-    pub(super) fn block_with(&mut self, body: &Body, state: State, var: &Ident, typed: Typed) -> State {
+    /// A block run with extra bindings (loop variables).
+    pub(super) fn block_with(&mut self, body: &Body, state: State, vars: &[(&Ident, Typed)]) -> State {
         self.scopes.push(HashMap::new());
-        self.bind(var, typed, false);
+        for (var, typed) in vars {
+            self.bind(var, typed.clone(), false);
+        }
         let out = self.block(body, state);
         self.scopes.pop();
         out
@@ -27,6 +48,10 @@ impl Checker<'_> {
     /// Registers a step that can fail: warns when nothing handles the failure, and records the
     /// state the failure leaves for the handlers that will see it.
     pub(super) fn may_fail(&mut self, step: &str, span: Span, failure_state: State) {
+        // A step no run reaches (after an `abort`) fails on no run either.
+        if failure_state.is_unreachable() {
+            return;
+        }
         match self.collectors.last_mut() {
             Some(collector) => join_into(collector, failure_state),
             None => self.diagnostics.push(
@@ -85,6 +110,7 @@ impl Checker<'_> {
             return state;
         }
         let handled = stmt.retry.is_some() || stmt.recover.is_some();
+        let unreachable = state.is_unreachable();
         if let Some(retry) = &stmt.retry {
             let typed = self.eval(retry);
             if self.expect_type(&typed, &Ty::Count, retry.span, "the number of retries") {
@@ -138,6 +164,11 @@ impl Checker<'_> {
         match &stmt.recover {
             Some(recover) => {
                 let Some(failed) = failures else {
+                    if unreachable {
+                        // Code after an `abort`, already reported as such.
+                        self.block(recover, out.clone());
+                        return out;
+                    }
                     self.diagnostics.push(
                         Diagnostic::warning(
                             "W0602",
@@ -253,21 +284,21 @@ impl Checker<'_> {
                         self.within_step_bound(n, body, count.span);
                         let outer = self.repetitions;
                         self.repetitions = outer.saturating_mul(u128::from(n));
-                        let out = self.repeat_known(body, state, n);
+                        let out = self.repeat_known(body, state, n, &[]);
                         self.repetitions = outer;
                         out
                     }
-                    None => self.loop_body(body, state, false, None),
+                    None => self.loop_body(body, state, false, &[]),
                 }
             }
             StmtKind::RepeatUntil { cond, body } => {
-                let out = self.loop_body(body, state, true, None);
+                let out = self.loop_body(body, state, true, &[]);
                 let typed = self.eval(cond);
                 self.expect_type(&typed, &Ty::Bool, cond.span, "the loop condition");
                 self.check_termination(cond, &typed, body);
                 out
             }
-            StmtKind::For { var, iter, body } => {
+            StmtKind::For { var, index, iter, body } => {
                 let (list, state) = self.rhs(iter, state);
                 let item_ty = match &list.ty {
                     Ty::List(item) => (**item).clone(),
@@ -277,6 +308,9 @@ impl Checker<'_> {
                         Ty::Unknown
                     }
                 };
+                // The index of `enumerate` is a count the checker does not follow value by
+                // value: a branch on it is neither always nor never taken.
+                let index = index.as_ref().map(|i| (i, Typed::dynamic(Ty::Count)));
                 match &list.value {
                     // A list known at check time is followed element by element, however long it
                     // is: the checker's fuel, not the list, bounds the work (and running out of it
@@ -287,13 +321,20 @@ impl Checker<'_> {
                             if self.gave_up() {
                                 break;
                             }
-                            state = self.block_with(body, state, var, Typed::constant(item_ty.clone(), item.clone()));
+                            let mut vars = vec![(var, Typed::constant(item_ty.clone(), item.clone()))];
+                            vars.extend(index.clone());
+                            state = self.block_with(body, state, &vars);
                         }
                         state
                     }
-                    _ => self.loop_body(body, state, false, Some((var, Typed::dynamic(item_ty)))),
+                    _ => {
+                        let mut vars = vec![(var, Typed::dynamic(item_ty))];
+                        vars.extend(index);
+                        self.loop_body(body, state, false, &vars)
+                    }
                 }
             }
+            StmtKind::ForRange { var, range, body } => self.for_range(var, range, body, state),
             StmtKind::If { branches, else_body } => {
                 let mut outs = Vec::new();
                 // The span of an earlier condition that is always true: every later branch is dead.
@@ -383,6 +424,12 @@ impl Checker<'_> {
                 }
                 state
             }
+            StmtKind::Abort { message } => {
+                let typed = self.eval(message);
+                self.expect_type(&typed, &Ty::Text, message.span, "the reason of an `abort`");
+                // The path ends here, on purpose: nothing after it runs, nothing fails after it.
+                state.unreachable()
+            }
             StmtKind::Scan(scan) => self.scan(scan, state).1,
             StmtKind::Measure(measure) => self.measure(measure, state).1,
             StmtKind::Action { target } => self.action(target, state),
@@ -399,14 +446,11 @@ impl Checker<'_> {
 
     /// Runs a loop body to a fixed point. Diagnostics of passes that did not reach it are
     /// dropped, so each problem is reported once, for the state the loop really has.
-    pub(super) fn loop_body(&mut self, body: &Body, entry: State, at_least_once: bool, var: Option<(&Ident, Typed)>) -> State {
+    pub(super) fn loop_body(&mut self, body: &Body, entry: State, at_least_once: bool, vars: &[(&Ident, Typed)]) -> State {
         let mut head = entry.clone();
         loop {
             let mark = self.diagnostics.len();
-            let out = match &var {
-                Some((ident, typed)) => self.block_with(body, head.clone(), ident, typed.clone()),
-                None => self.block(body, head.clone()),
-            };
+            let out = self.block_with(body, head.clone(), vars);
             let next = head.join(&out);
             // The head only grows and every set is finite, so this reaches the fixed point; the
             // fuel bounds the work on the way (running out is an error).
@@ -421,14 +465,14 @@ impl Checker<'_> {
     /// `repeat N` with N known: the body is followed iteration by iteration, as precisely as N
     /// copies would be, until its state stops changing (then further iterations change nothing);
     /// past [`UNROLL_LIMIT`] iterations the rest is a fixed point.
-    pub(super) fn repeat_known(&mut self, body: &Body, entry: State, count: u64) -> State {
+    pub(super) fn repeat_known(&mut self, body: &Body, entry: State, count: u64, vars: &[(&Ident, Typed)]) -> State {
         let mut state = entry;
         let mut done = 0u64;
         while done < count {
             if done >= UNROLL_LIMIT || self.gave_up() {
-                return self.loop_body(body, state, true, None);
+                return self.loop_body(body, state, true, vars);
             }
-            let next = self.block(body, state.clone());
+            let next = self.block_with(body, state.clone(), vars);
             done += 1;
             if next == state {
                 break;
@@ -436,6 +480,51 @@ impl Checker<'_> {
             state = next;
         }
         state
+    }
+
+    /// `for VAR in START..END` (or `..=END`): both bounds counts, the variable a count. With
+    /// both known, the body is followed as `repeat N` is (an empty range is a warning, and its
+    /// body is checked as a block that never runs); otherwise to its fixed point. The variable is
+    /// a count the checker does not follow value by value.
+    fn for_range(&mut self, var: &Ident, range: &ast::Range, body: &Body, state: State) -> State {
+        let start = self.eval(&range.start);
+        let end = self.eval(&range.end);
+        let start_ok = self.expect_type(&start, &Ty::Count, range.start.span, "the start of a range");
+        let end_ok = self.expect_type(&end, &Ty::Count, range.end.span, "the end of a range");
+        let index = [(var, Typed::dynamic(Ty::Count))];
+        let known = |t: &Typed| t.value.as_ref().and_then(crate::lab::as_count);
+        let (Some(first), Some(last), true, true) = (known(&start), known(&end), start_ok, end_ok) else {
+            return self.loop_body(body, state, false, &index);
+        };
+        // The number of values: END - START, one more with `..=`.
+        let count = if range.inclusive { last.saturating_add(1) } else { last }.saturating_sub(first);
+        if count == 0 {
+            let op = if range.inclusive { "..=" } else { ".." };
+            let why = if first > last {
+                format!("{first}{op}{last} counts up from {first} and {last} is below it")
+            } else {
+                format!("{first}..{last} stops before {last}, so it holds no value")
+            };
+            self.diagnostics.push(
+                Diagnostic::warning("W0707", format!("this range is empty: {why}"), range.span, "no iterations").with_hint(
+                    if first > last {
+                        format!("a range counts up: write `{last}..={first}` for the values from {last} to {first}")
+                    } else {
+                        format!("write `{first}..={last}` to include {last}")
+                    },
+                ),
+            );
+            self.collectors.push(None);
+            self.block_with(body, state.clone(), &index);
+            self.collectors.pop();
+            return state;
+        }
+        self.within_step_bound(count, body, range.span);
+        let outer = self.repetitions;
+        self.repetitions = outer.saturating_mul(u128::from(count));
+        let out = self.repeat_known(body, state, count, &index);
+        self.repetitions = outer;
+        out
     }
 
     /// `repeat until` a condition that the body never changes would never end.

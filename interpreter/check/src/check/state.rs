@@ -130,6 +130,23 @@ impl State {
         }
     }
 
+    /// No state at all: the path ended (`abort`). The join's unit, and no check finds anything
+    /// wrong in it, since every check looks for a possibility that is wrong.
+    pub fn unreachable(&self) -> State {
+        State {
+            holds: vec![Bits::default(); self.holds.len()],
+            instruments: vec![0; self.instruments.len()],
+            localized: vec![0; self.localized.len()],
+            ways: vec![Bits::default(); self.ways.len()],
+            base: Bits::default(),
+        }
+    }
+
+    /// Whether no run reaches here. The base is somewhere on every path that does.
+    pub fn is_unreachable(&self) -> bool {
+        self.base.is_empty()
+    }
+
     pub fn join(&self, other: &State) -> State {
         let mut out = self.clone();
         out.join_with(other);

@@ -111,7 +111,10 @@ impl Eval<'_> {
                     names.sort();
                     functions.extend(names);
                 }
-                if let Some(near) = did_you_mean(other, functions.iter().map(String::as_str)) {
+                if other == "enumerate" {
+                    // Only a `for` takes it, with a pair of names.
+                    d = d.with_hint("`enumerate` belongs to a `for` with two names: `for (i, x) in enumerate(LIST) { ... }`");
+                } else if let Some(near) = did_you_mean(other, functions.iter().map(String::as_str)) {
                     d = d.with_hint(format!("did you mean `{near}`?"));
                 } else {
                     let (init, last) = functions.split_at(functions.len() - 1);

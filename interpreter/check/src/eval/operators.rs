@@ -157,6 +157,27 @@ impl Eval<'_> {
                 .with_label(lspan, a.name())
                 .with_label(rspan, b.name()),
             ),
+            (Ty::Quantity(d), Ty::Count) | (Ty::Count, Ty::Quantity(d))
+                if (if matches!(l.ty, Ty::Count) { &l } else { &r }).value.is_none() =>
+            {
+                // A count known only at run time (a loop index, a parameter): it counts something,
+                // and giving it a unit is rarely what was meant; scaling is.
+                let (count_span, quantity_span) = if matches!(l.ty, Ty::Quantity(_)) { (rspan, lspan) } else { (lspan, rspan) };
+                self.push(
+                    Diagnostic::error(
+                        "E0208",
+                        format!("cannot {} a count and a {}: a count has no unit", if sub { "subtract" } else { "add" }, d.name()),
+                        count_span,
+                        "a count",
+                    )
+                    .with_label(quantity_span, format!("a {}", d.name()))
+                    .with_hint(format!(
+                        "to step a {} by a count, multiply them (`i * {}`)",
+                        d.name(),
+                        example_unit(*d)
+                    )),
+                )
+            }
             (Ty::Quantity(d), Ty::Count | Ty::Number) | (Ty::Count | Ty::Number, Ty::Quantity(d)) => {
                 let number_span = if matches!(l.ty, Ty::Quantity(_)) { rspan } else { lspan };
                 self.push(

@@ -163,13 +163,23 @@ impl Builder<'_> {
             }
             S::Repeat { count, body } => StmtKind::Repeat { count: self.expr(count), body: self.body(body) },
             S::RepeatUntil { cond, body } => StmtKind::RepeatUntil { cond: self.expr(cond), body: self.body(body) },
-            S::For { var, iter, body } => StmtKind::For { var: var.clone(), iter: self.rhs(iter, &mut names), body: self.body(body) },
+            S::For { var, index, iter, body } => {
+                StmtKind::For { var: var.clone(), index: index.clone(), iter: self.rhs(iter, &mut names), body: self.body(body) }
+            }
+            S::ForRange { var, range, body } => StmtKind::ForRange {
+                var: var.clone(),
+                start: self.expr(&range.start),
+                end: self.expr(&range.end),
+                inclusive: range.inclusive,
+                body: self.body(body),
+            },
             S::If { branches, else_body } => StmtKind::If {
                 branches: branches.iter().map(|(c, b)| (self.expr(c), self.body(b))).collect(),
                 else_body: else_body.as_ref().map(|b| self.body(b)),
             },
             S::Wait { duration } => StmtKind::Wait { duration: self.expr(duration) },
             S::WaitFor { trigger } => StmtKind::WaitFor { trigger: self.expr(trigger) },
+            S::Abort { message } => StmtKind::Abort { message: self.expr(message) },
             S::Log { args } => StmtKind::Log { args: args.iter().map(|a| self.expr(a)).collect() },
             S::Assert { cond, message } => StmtKind::Assert { cond: self.expr(cond), message: message.as_ref().map(|m| self.expr(m)) },
             S::Scan(scan) => StmtKind::Scan(self.scan(scan, &mut names)),

@@ -38,6 +38,9 @@ pub enum FailureKind {
     DeviceFault,
     /// The run was interrupted (Ctrl-C, or a device that stopped answering between steps).
     Cancelled,
+    /// The protocol stopped the run on purpose (`abort "why"`): nothing failed, and no retry or
+    /// `recover` catches it, at any depth.
+    Aborted,
 }
 
 /// How a frame failed to resolve.
@@ -56,7 +59,8 @@ impl FailureKind {
     }
 
     /// The name reports use: the device failure's (`grasp-lost`), or `refused`, `unsupported`,
-    /// `unknown-frame`, `stale-frame`, `type`, `bound`, `error`, `device-fault`, `cancelled`.
+    /// `unknown-frame`, `stale-frame`, `type`, `bound`, `error`, `device-fault`, `cancelled`,
+    /// `aborted`.
     pub fn name(self) -> &'static str {
         match self {
             FailureKind::Device(d) => d.name(),
@@ -69,6 +73,7 @@ impl FailureKind {
             FailureKind::Mistake => "error",
             FailureKind::DeviceFault => "device-fault",
             FailureKind::Cancelled => "cancelled",
+            FailureKind::Aborted => "aborted",
         }
     }
 
@@ -154,6 +159,9 @@ pub(super) enum ExecError {
     /// A resumed step nobody could say was done or not: a person must look.
     #[error("{0}")]
     InDoubt(String),
+    /// `abort`, with its reason.
+    #[error("aborted: {0}")]
+    Aborted(String),
 }
 
 impl ExecError {
@@ -177,6 +185,7 @@ impl ExecError {
             | ExecError::NoMarkers { .. } => FailureKind::Mistake,
             ExecError::Replayed { failure, .. } => FailureKind::Device(*failure),
             ExecError::Journal(_) | ExecError::InDoubt(_) => FailureKind::DeviceFault,
+            ExecError::Aborted(_) => FailureKind::Aborted,
         }
     }
 }
@@ -215,6 +224,7 @@ mod tests {
                 FailureKind::Frame(FrameFailure::Stale),
             ),
             (ExecError::Bound("too long".into()), "too long", FailureKind::Bound),
+            (ExecError::Aborted("no tips left".into()), "aborted: no tips left", FailureKind::Aborted),
             (ExecError::Type("not a count".into()), "not a count", FailureKind::Type),
             (ExecError::Driver(DriverError::NoMarkerSeen), "no marker was seen", FailureKind::Device(DeviceFailure::MarkerNotSeen)),
         ];
@@ -225,6 +235,8 @@ mod tests {
         // Only the device's failure may be retried or recovered from.
         assert!(ExecError::Driver(DriverError::NoMarkerSeen).kind().recoverable());
         assert!(!ExecError::NoHomography { zone: "t".into() }.kind().recoverable());
+        // An abort is intended: nothing may catch it.
+        assert!(!ExecError::Aborted("stop".into()).kind().recoverable());
     }
 
     #[test]

@@ -171,6 +171,10 @@ pub struct TimelineEntry {
     pub start: f64,
     pub duration: f64,
     pub devices: String,
+    /// The indices of the loops around the step that have one (`for i in 0..n`, `for (i, x) in
+    /// enumerate(xs)`), outermost first: `i = 2, j = 0`. Empty outside such loops.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub iteration: String,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -49,7 +49,8 @@ impl std::fmt::Debug for Ask {
 }
 
 /// Whether a step is journaled: it acts on the cell, waits, or measures it. The rest (a `let`,
-/// a log line, an assertion, a loop or branch around steps) is computed again on a resume.
+/// a log line, an assertion, an `abort`, a loop or branch around steps) is computed again on a
+/// resume.
 pub fn journaled(kind: &StepKind) -> bool {
     match kind {
         StepKind::Wait { .. }
@@ -70,6 +71,8 @@ pub fn journaled(kind: &StepKind) -> bool {
         | StepKind::Repeat { .. }
         | StepKind::RepeatUntil { .. }
         | StepKind::ForEach { .. }
+        | StepKind::ForRange { .. }
+        | StepKind::Abort { .. }
         | StepKind::If { .. } => false,
     }
 }
@@ -220,6 +223,8 @@ impl Executor<'_> {
             | StepKind::Repeat { .. }
             | StepKind::RepeatUntil { .. }
             | StepKind::ForEach { .. }
+            | StepKind::ForRange { .. }
+            | StepKind::Abort { .. }
             | StepKind::If { .. } => None,
         }
     }
@@ -361,6 +366,8 @@ impl Executor<'_> {
             | StepKind::Repeat { .. }
             | StepKind::RepeatUntil { .. }
             | StepKind::ForEach { .. }
+            | StepKind::ForRange { .. }
+            | StepKind::Abort { .. }
             | StepKind::If { .. } => Settled::Again("it runs again".to_string()),
         })
     }

@@ -14,6 +14,25 @@ use labflow_check::plan::{Resource, StationRef, Step, StepKind};
 use labflow_check::value::RtValue;
 use std::sync::atomic::Ordering;
 
+tokio::task_local! {
+    /// The indices of the loops the running step is inside, outermost first, for the timeline.
+    static ITERATION: Vec<(String, u64)>;
+}
+
+/// One iteration of a loop with an index, run with the index added to those around it.
+async fn iteration<F: std::future::Future>(var: &str, value: u64, future: F) -> F::Output {
+    let mut indices = ITERATION.try_with(Clone::clone).unwrap_or_default();
+    indices.push((var.to_string(), value));
+    ITERATION.scope(indices, future).await
+}
+
+/// The loop indices around the step running here, in words (`i = 2, j = 0`).
+fn iteration_words() -> String {
+    ITERATION
+        .try_with(|indices| indices.iter().map(|(var, value)| format!("{var} = {value}")).collect::<Vec<_>>().join(", "))
+        .unwrap_or_default()
+}
+
 impl Executor<'_> {
     // --- blocks and steps -------------------------------------------------------------------
 
@@ -191,8 +210,8 @@ impl Executor<'_> {
                     self.fail(step, &error)
                 }
             };
-            // A refusal, a mistake or a cancellation stops the run where it happened, however
-            // deep: no retry or `recover` around it may swallow it.
+            // A refusal, a mistake, a cancellation or an `abort` stops the run where it happened,
+            // however deep: no retry or `recover` around it may swallow it.
             if !failure.failure.recoverable() {
                 return Err(failure);
             }
@@ -237,6 +256,7 @@ impl Executor<'_> {
             start: started,
             duration: end - started,
             devices: devices.join(", "),
+            iteration: iteration_words(),
         });
     }
 
@@ -276,17 +296,50 @@ impl Executor<'_> {
                 }
                 Err(Outcome::Here(ExecError::Bound(format!("the loop did not end after {} iterations", self.options.max_iterations))))
             }
-            StepKind::ForEach { var, list, body } => {
+            StepKind::ForEach { var, index, list, body } => {
                 let items = match self.eval(list).map_err(Outcome::Here)? {
                     RtValue::List(items) => items,
                     other => return Err(Outcome::Here(ExecError::Type(format!("`for` needs a list, not {}", other.describe())))),
                 };
-                let previous = self.state().vars.get(var).cloned();
+                let mut bound = vec![(var.clone(), self.state().vars.get(var).cloned())];
+                if let Some(index) = index {
+                    bound.push((index.clone(), self.state().vars.get(index).cloned()));
+                }
                 let mut result = Ok(());
-                for item in items {
+                for (i, item) in (0u64..).zip(items) {
                     touch(Access::Write, || Resource::Var(var.clone()));
                     self.state().vars.insert(var.clone(), item);
-                    if let Err(f) = self.block(body).await {
+                    let run = match index {
+                        Some(index) => {
+                            touch(Access::Write, || Resource::Var(index.clone()));
+                            self.state().vars.insert(index.clone(), RtValue::Count(i));
+                            iteration(index, i, self.block(body)).await
+                        }
+                        None => self.block(body).await,
+                    };
+                    if let Err(f) = run {
+                        result = Err(Outcome::Nested(f));
+                        break;
+                    }
+                }
+                self.restore(bound);
+                result
+            }
+            StepKind::ForRange { var, start, end, inclusive, body } => {
+                let bound = |e| match self.eval(e).map_err(Outcome::Here)? {
+                    RtValue::Count(n) => Ok(n),
+                    other => Err(Outcome::Here(ExecError::Type(format!("a range's bounds are counts, not {}", other.describe())))),
+                };
+                let (first, last) = (bound(start)?, bound(end)?);
+                // `first..last` stops before `last`; `first..=last` takes it too. An empty range
+                // runs nothing; the iterations are bounded by the run's step budget.
+                let values = if *inclusive { first..last.saturating_add(1) } else { first..last };
+                let previous = self.state().vars.get(var).cloned();
+                let mut result = Ok(());
+                for i in values {
+                    touch(Access::Write, || Resource::Var(var.clone()));
+                    self.state().vars.insert(var.clone(), RtValue::Count(i));
+                    if let Err(f) = iteration(var, i, self.block(body)).await {
                         result = Err(Outcome::Nested(f));
                         break;
                     }

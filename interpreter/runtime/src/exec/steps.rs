@@ -1,4 +1,4 @@
-//! What each leaf step does: variables, logs, asserts, waits, triggers, driving the base,
+//! What each leaf step does: variables, logs, asserts, aborts, waits, triggers, driving the base,
 //! actions, and the entry to the rooms that move arms (`handling`), localize (`localize`) and look
 //! (`vision`).
 
@@ -135,7 +135,16 @@ impl Executor<'_> {
                 }
                 Ok(())
             }
-            StepKind::Repeat { .. } | StepKind::RepeatUntil { .. } | StepKind::ForEach { .. } | StepKind::If { .. } => Ok(()),
+            StepKind::Abort { message } => {
+                let reason = self.eval(message)?.describe();
+                self.log(step.id, format!("aborted: {reason} (line {})", step.location.line));
+                Err(ExecError::Aborted(reason))
+            }
+            StepKind::Repeat { .. }
+            | StepKind::RepeatUntil { .. }
+            | StepKind::ForEach { .. }
+            | StepKind::ForRange { .. }
+            | StepKind::If { .. } => Ok(()),
         }
     }
 }
