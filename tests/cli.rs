@@ -145,6 +145,55 @@ fn a_failing_dry_run_exits_one_and_names_the_line() {
     assert!(text.contains("FAILED at step 0 (`pick`, tests/fixtures/W0601.lab:13)"), "{text}");
 }
 
+/// A protocol that moves in a range, then aborts.
+const ABORTING: &str = "use std::arms::ur5e
+
+lab cell {
+  arm r1: ur5e { mount: pose() in world, gripper: fingers { open: 80 mm } }
+}
+
+protocol p(tips: count = 0) {
+  for i in 0..2 {
+    move r1 to pose(x: 400 mm + i * 50 mm, z: 300 mm) in world recover {
+      log \"stopped\"
+    }
+  }
+  if tips == 0 {
+    abort \"no tips left\"
+  }
+  log \"never\"
+}
+";
+
+#[test]
+fn an_aborted_dry_run_exits_three_and_says_why_where() {
+    let path = temp_file("aborting.lab", ABORTING);
+    let file = path.to_str().expect("UTF-8 path");
+    let out = labflow(&["dry-run", file]);
+    assert_eq!(out.status.code(), Some(3), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains(&format!("aborted: no tips left ({file}:14, step 4); every device was stopped")), "{text}");
+    assert!(!text.contains("FAILED") && !text.contains("never"), "{text}");
+    // The timeline names the iteration of each move.
+    assert!(text.lines().any(|l| l.contains("move") && l.ends_with("(i = 0)")), "{text}");
+    assert!(text.lines().any(|l| l.contains("move") && l.ends_with("(i = 1)")), "{text}");
+    let out = labflow(&["dry-run", file, "--format", "json"]);
+    assert_eq!(out.status.code(), Some(3));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let failure = &report["run"]["failure"];
+    assert_eq!(
+        (&failure["failure"], &failure["reason"], &failure["location"]["line"]),
+        (&"aborted".into(), &"aborted: no tips left".into(), &14.into())
+    );
+    assert_eq!(report["run"]["timeline"][1]["iteration"], "i = 1");
+    // The plan has the new steps; the file is formatted.
+    let plan = labflow(&["plan", file, "--json"]);
+    assert_eq!(plan.status.code(), Some(0));
+    let plan = String::from_utf8_lossy(&plan.stdout);
+    assert!(plan.contains("\"step\": \"for_range\"") && plan.contains("\"step\": \"abort\"") && plan.contains("labflow-plan/3"), "{plan}");
+    assert_eq!(labflow(&["fmt", "--check", file]).status.code(), Some(0));
+}
+
 #[test]
 fn dry_run_refuses_bad_options() {
     assert_eq!(labflow(&["dry-run", "protocols/cmc.lab", "--fault", "gremlins@p=0.1"]).status.code(), Some(2));

@@ -83,8 +83,20 @@ fn formatting_mutated_protocols_is_idempotent() {
         state ^= state << 17;
         (state % n.max(1) as u64) as usize
     };
-    let snippets =
-        [" // note\n", "\n\n\n", " /* c */ ", "wait 1 s\n", "log \"x\", 1 + 2 * 3\n", "if true { wait 1 s }\n", "(1 + 2)", "-", "not "];
+    let snippets = [
+        " // note\n",
+        "\n\n\n",
+        " /* c */ ",
+        "wait 1 s\n",
+        "log \"x\", 1 + 2 * 3\n",
+        "if true { wait 1 s }\n",
+        "(1 + 2)",
+        "-",
+        "not ",
+        "abort \"stop\"\n",
+        "for i in 0..n - 1 { log i }\n",
+        "for (i, x) in enumerate([1, 2]) { log i, x }\n",
+    ];
     let mut checked = 0;
     for round in 0..1500 {
         let (name, text) = &files[round % files.len()];
@@ -100,4 +112,16 @@ fn formatting_mutated_protocols_is_idempotent() {
         assert_eq!(meaning(&mutated), meaning(&once), "{name} round {round}: meaning changed for\n{mutated}");
     }
     assert!(checked > 300, "only {checked} mutations parsed");
+}
+
+#[test]
+fn abort_ranges_and_enumerate_round_trip() {
+    let text = "protocol p(n: count = 2) {\n  for i in 0..n - 1 { log i }\n  for j in 1..=n {\n    log j\n  }\n  for (k, x) in enumerate([1, 2]) {\n    abort   \"stop\" // why\n  }\n}\n";
+    let once = format(text).expect("parses");
+    assert_eq!(
+        once,
+        "protocol p(n: count = 2) {\n  for i in 0..n - 1 {\n    log i\n  }\n  for j in 1..=n {\n    log j\n  }\n  for (k, x) in enumerate([1, 2]) {\n    abort \"stop\"  // why\n  }\n}\n"
+    );
+    assert_eq!(format(&once).expect("parses"), once);
+    assert_eq!(meaning(text), meaning(&once));
 }

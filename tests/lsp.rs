@@ -333,6 +333,26 @@ fn script_functions_show_their_signature_and_script_errors_their_place() {
     client.stop();
 }
 
+#[test]
+fn abort_and_ranges_are_highlighted_and_diagnosed() {
+    let mut client = Client::start();
+    let text = "protocol p(n: count = 2) {\n  for i in 0..n {\n    log i\n  }\n  for j in 3..3 {\n  }\n  for (k, x) in enumerate([1]) {\n    abort \"stop\"\n  }\n}\n";
+    let uri = uri_of("ranges.lab");
+    client.notify("textDocument/didOpen", json!({ "textDocument": { "uri": uri, "languageId": "lab", "version": 1, "text": text } }));
+    let diagnostics = client.diagnostics(&uri);
+    let codes: Vec<&str> = diagnostics.iter().filter_map(|d| d["code"].as_str()).collect();
+    assert_eq!(codes, ["W0707"], "{diagnostics:?}");
+    let tokens = client.semantic_tokens(&json!({ "uri": uri }));
+    let token_at = |needle: &str| {
+        let p = position_of(text, needle, 0);
+        let (line, column) = (p["line"].as_u64().expect("line"), p["character"].as_u64().expect("column"));
+        tokens.iter().find(|t| t.0 == line && t.1 == column).map(|t| (t.2, t.3.clone()))
+    };
+    assert_eq!(token_at("abort"), Some((5, "keyword".to_string())));
+    assert_eq!(token_at("for i"), Some((3, "keyword".to_string())));
+    client.stop();
+}
+
 /// The range of `needle`'s first occurrence in `text` from `plus` characters in, `len` long.
 fn range_of(text: &str, needle: &str, plus: usize, len: usize) -> Value {
     json!({ "start": position_of(text, needle, plus), "end": position_of(text, needle, plus + len) })
