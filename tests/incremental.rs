@@ -1,7 +1,7 @@
 //! Reparsing one statement after an edit gives the same tree, spans included, as parsing the
 //! whole new text.
 
-use labflow_grammar::ast::{Item, Module, Stmt, StmtKind};
+use labflow_grammar::ast::{Item, Module, Stmt};
 use labflow_grammar::incremental::reparse;
 use labflow_grammar::{parse, FileId};
 
@@ -11,16 +11,14 @@ fn simple_statements(module: &Module) -> Vec<(u32, u32)> {
             if let Some(r) = &s.recover {
                 visit(&r.stmts, out);
             }
-            match &s.kind {
-                StmtKind::Repeat { body, .. } | StmtKind::RepeatUntil { body, .. } | StmtKind::For { body, .. } => visit(&body.stmts, out),
-                StmtKind::If { branches, else_body } => {
-                    branches.iter().for_each(|(_, b)| visit(&b.stmts, out));
-                    if let Some(b) = else_body {
-                        visit(&b.stmts, out);
-                    }
+            // Through the tree's own list of a statement's bodies, so a new kind is found too.
+            let bodies = s.kind.bodies();
+            if bodies.is_empty() {
+                if s.recover.is_none() {
+                    out.push((s.span.start, s.span.end));
                 }
-                _ if s.recover.is_none() => out.push((s.span.start, s.span.end)),
-                _ => {}
+            } else {
+                bodies.into_iter().for_each(|b| visit(&b.stmts, out));
             }
         }
     }

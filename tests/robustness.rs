@@ -217,13 +217,8 @@ fn statements(body: &Body) -> usize {
         .iter()
         .map(|stmt| {
             let hidden = usize::from(matches!(&stmt.kind, StmtKind::For { iter: Rhs::Scan(_) | Rhs::Measure(_), .. }));
-            let nested = match &stmt.kind {
-                StmtKind::Repeat { body, .. } | StmtKind::RepeatUntil { body, .. } | StmtKind::For { body, .. } => statements(body),
-                StmtKind::If { branches, else_body } => {
-                    branches.iter().map(|(_, b)| statements(b)).sum::<usize>() + else_body.as_ref().map_or(0, statements)
-                }
-                _ => 0,
-            };
+            // Through the tree's own list of a statement's bodies, so a new kind is counted too.
+            let nested: usize = stmt.kind.bodies().into_iter().map(statements).sum();
             1 + hidden + nested + stmt.recover.as_ref().map_or(0, statements)
         })
         .sum()

@@ -332,8 +332,15 @@ impl Executor<'_> {
                 };
                 let (first, last) = (bound(start)?, bound(end)?);
                 // `first..last` stops before `last`; `first..=last` takes it too. An empty range
-                // runs nothing; the iterations are bounded by the run's step budget.
-                let values = if *inclusive { first..last.saturating_add(1) } else { first..last };
+                // runs nothing; each iteration of a body takes steps from the run's budget, and
+                // an empty body does nothing however often it runs (so it is not run at all:
+                // `0..=u64::MAX` of nothing must not spin).
+                let end = if *inclusive { Some(last) } else { last.checked_sub(1) };
+                #[allow(clippy::reversed_empty_ranges)]
+                let values = match end {
+                    Some(end) if !body.is_empty() => first..=end,
+                    _ => 1..=0,
+                };
                 let previous = self.state().vars.get(var).cloned();
                 let mut result = Ok(());
                 for i in values {
