@@ -78,6 +78,8 @@ impl Executor<'_> {
             | StepKind::Repeat { .. }
             | StepKind::RepeatUntil { .. }
             | StepKind::ForEach { .. }
+            | StepKind::ForRange { .. }
+            | StepKind::Abort { .. }
             | StepKind::If { .. } => String::new(),
         }
     }
@@ -121,6 +123,8 @@ impl Executor<'_> {
             | StepKind::Repeat { .. }
             | StepKind::RepeatUntil { .. }
             | StepKind::ForEach { .. }
+            | StepKind::ForRange { .. }
+            | StepKind::Abort { .. }
             | StepKind::If { .. } => {}
         }
     }
@@ -156,7 +160,12 @@ impl Executor<'_> {
             StepKind::Assert { .. } => "assert".to_string(),
             StepKind::Repeat { count, .. } => format!("repeat {}", self.words(count)),
             StepKind::RepeatUntil { .. } => "repeat until".to_string(),
-            StepKind::ForEach { var, .. } => format!("for {var}"),
+            StepKind::ForEach { var, index: Some(index), .. } => format!("for ({index}, {var})"),
+            StepKind::ForEach { var, index: None, .. } => format!("for {var}"),
+            StepKind::ForRange { var, start, end, inclusive, .. } => {
+                format!("for {var} in {}{}{}", self.words(start), if *inclusive { "..=" } else { ".." }, self.words(end))
+            }
+            StepKind::Abort { message } => format!("abort {}", self.words(message)),
             StepKind::If { .. } => "if".to_string(),
         }
     }
