@@ -2,6 +2,7 @@
 # first (see .ci/deps.sh), so they work on a fresh Debian machine with only the Rust toolchain.
 
 CARGO ?= cargo
+# `cargo build` builds the vision worker `labflow-vision` beside it; `labflow` finds it there.
 LABFLOW := target/release/labflow
 EXAMPLES := protocols/cmc.lab protocols/qr_sort.lab protocols/scanner_pick.lab
 
@@ -44,8 +45,9 @@ lint:
 	$(CARGO) fmt --all --check
 	$(CARGO) clippy --workspace --all-targets --locked -- -D warnings
 
-# `check`, `plan`, `fmt`, `explain` and `lsp` build without the runtime (no tokio, simulator or
-# OpenCV): the command without its default `runtime` feature. Not in `make test`: a second feature
+# `check`, `plan`, `fmt`, `explain` and `lsp` build without the runtime (no tokio or simulator;
+# `labflow` never links OpenCV, only its vision worker does): the command without its default
+# `runtime` feature. Not in `make test`: a second feature
 # set rebuilds most dependencies (about 1.5 minutes); the checking crate's own purity is tested
 # in the suite (interpreter/check/tests/purity.rs).
 lean:

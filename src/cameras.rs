@@ -1,13 +1,12 @@
 //! The real cameras of a cell file (`usb`, `folder`, `video`), opened for `labflow run` and
 //! `labflow devices`: their frames at the size of the camera's calibration, read by the OpenCV
-//! detection pipeline with that calibration.
+//! detection pipeline with that calibration. The cameras open in the vision worker
+//! (`vision_worker.rs`); this process checks the calibration and holds the worker's handles.
 
 use labflow_check::model::{Camera as LabCamera, Lab};
 use labflow_drivers::cellfile::{CameraSource, CellFile, Driver};
-use labflow_drivers::error::DriverError;
-use labflow_drivers::traits::{Camera, MarkerDetection, QrDetection, Vision};
-use labflow_drivers::units::Millimetres;
-use labflow_vision::{AtEnd, CameraModel, FolderCamera, OpenCvVision, UsbCamera, UsbCameraOptions, VideoCamera};
+use labflow_drivers::traits::{Camera, Vision};
+use labflow_optics::CameraModel;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -71,45 +70,13 @@ fn calibration(camera: &LabCamera, base: &Path) -> Result<CameraModel, String> {
 
 pub(crate) async fn open(camera: &LabCamera, source: &CameraSource, base: &Path) -> Result<Opened, String> {
     let model = calibration(camera, base)?;
-    let (w, h) = (model.width, model.height);
-    let at_end = |repeat: bool| if repeat { AtEnd::Loop } else { AtEnd::Stop };
-    let (frames, state): (Arc<dyn Camera>, String) = match source {
-        CameraSource::Usb { device } => {
-            let usb = UsbCamera::open(UsbCameraOptions::new(device.clone(), w, h)).await.map_err(|e| e.to_string())?;
-            (Arc::new(usb), format!("delivers {w} × {h} frames"))
-        }
-        CameraSource::Folder { path, repeat } => {
-            let folder = FolderCamera::open(path, w, h, at_end(*repeat)).map_err(|e| e.to_string())?;
-            let state = format!("{} stored images of {w} × {h}{}", folder.files().len(), if *repeat { ", looped" } else { "" });
-            (Arc::new(folder), state)
-        }
-        CameraSource::Video { path, repeat } => {
-            let video = VideoCamera::open(path, w, h, at_end(*repeat)).map_err(|e| e.to_string())?;
-            let state = format!("a video of {w} × {h}{}", if *repeat { ", looped" } else { "" });
-            (Arc::new(video), state)
-        }
-    };
-    let pipeline = OpenCvVision::new(frames.clone(), model).map_err(|e| e.to_string())?;
+    let opened = crate::vision_worker::open_camera(source, model).await?;
     Ok(Opened {
         name: camera.name.clone(),
         driver: source.driver(),
         address: source.address(),
-        state,
-        camera: frames,
-        vision: Arc::new(LabVision(pipeline)),
+        state: opened.state,
+        camera: opened.camera,
+        vision: opened.vision,
     })
-}
-
-/// The OpenCV pipeline, taking the language's dictionary names (`36h11` for AprilTag).
-struct LabVision(OpenCvVision);
-
-#[async_trait::async_trait]
-impl Vision for LabVision {
-    async fn detect_markers(&self, dictionary: &str, size: Millimetres) -> Result<Vec<MarkerDetection>, DriverError> {
-        self.0.detect_markers(&crate::vision_sim::dictionary_name(dictionary), size).await
-    }
-
-    async fn detect_qr(&self) -> Result<Vec<QrDetection>, DriverError> {
-        self.0.detect_qr().await
-    }
 }

@@ -315,31 +315,19 @@ enum Calibrate {
 }
 
 #[cfg(feature = "runtime")]
+/// Runs the calibration in the vision worker, which prints its report and errors itself.
 fn calibrate(command: Calibrate) -> i32 {
-    use crate::calibrate::{self as cal, Failure};
-    let result = match command {
-        Calibrate::Camera { images, board, square, free_k3, output } => match cal::parse_board(&board) {
-            Ok(board) => cal::camera(&images, board, square, free_k3, &output),
-            Err(e) => Err(Failure::Input(e)),
-        },
-        Calibrate::Homography { pairs, output } => cal::homography(&pairs, &output),
-        Calibrate::HandEye { samples, method, arm, output } => match cal::parse_method(&method) {
-            Ok(method) => cal::hand_eye(&samples, method, &arm, output.as_deref()),
-            Err(e) => Err(Failure::Input(e)),
-        },
+    use labflow_optics::wire::CalibrateCommand;
+    let command = match command {
+        Calibrate::Camera { images, board, square, free_k3, output } => CalibrateCommand::Camera { images, board, square, free_k3, output },
+        Calibrate::Homography { pairs, output } => CalibrateCommand::Homography { pairs, output },
+        Calibrate::HandEye { samples, method, arm, output } => CalibrateCommand::HandEye { samples, method, arm, output },
     };
-    match result {
-        Ok(report) => {
-            out!("{report}");
-            EXIT_OK
-        }
-        Err(Failure::Input(message)) => {
+    match crate::vision_worker::calibrate(&command) {
+        Ok(code) => code,
+        Err(message) => {
             errln!("error: {message}");
             EXIT_USAGE
-        }
-        Err(Failure::Calibration(message)) => {
-            errln!("error: {message}");
-            EXIT_ERRORS
         }
     }
 }
@@ -639,7 +627,7 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
         let path = base.join(name);
         let fit = std::fs::read_to_string(&path)
             .map_err(|e| e.to_string())
-            .and_then(|text| labflow_vision::Homography::from_toml_with_fit(&text).map_err(|e| e.to_string()));
+            .and_then(|text| labflow_optics::Homography::from_toml_with_fit(&text).map_err(|e| e.to_string()));
         match fit {
             Ok((_, Some(fit))) => {
                 options.sim.homography_fits.insert(zone.name.clone(), HomographyFit { points: fit.points, rms_mm: fit.rms_mm });

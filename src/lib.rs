@@ -1,11 +1,10 @@
 //! The `labflow` command: the command line and the language server. This is the only
 //! crate that knows about terminals, JSON output formats and editors; the pipeline itself lives
-//! in `labflow-check` (and, for dry-runs, `labflow-runtime`). Built without the default
-//! `runtime` feature, the command has no `dry-run` or `calibrate` and links no async runtime,
-//! simulator or OpenCV: `check`, `plan`, `fmt`, `explain` and `lsp` need none of them.
+//! in `labflow-check` (and, for dry-runs, `labflow-runtime`). It never links OpenCV: vision runs
+//! in the `labflow-vision` worker (`vision_worker`). Built without the default `runtime`
+//! feature, the command has no `dry-run` or `calibrate` and links no async runtime or simulator:
+//! `check`, `plan`, `fmt`, `explain` and `lsp` need neither.
 
-#[cfg(feature = "runtime")]
-pub mod calibrate;
 #[cfg(feature = "runtime")]
 mod cameras;
 #[cfg(feature = "runtime")]
@@ -28,3 +27,5 @@ pub mod report;
 pub mod run;
 #[cfg(feature = "runtime")]
 pub mod vision_sim;
+#[cfg(feature = "runtime")]
+pub mod vision_worker;

@@ -2,25 +2,29 @@
 //! detection pipeline reads the frames.
 //!
 //! The default simulator vision is a noise model over the world's truth. Rendered vision swaps each
-//! camera's `Vision` device for `labflow_vision::RenderedVision`: every `detect_markers` or
-//! `detect_qr` renders the camera's view of the world at that moment (its stations' markers,
-//! landmark markers, QR stickers on the zones) through the camera model, with noise and blur, and
-//! runs the OpenCV pipeline on the image. Each zone's homography is computed from the same camera
+//! camera's `Vision` device for one that asks the vision worker: every `detect_markers` or
+//! `detect_qr` sends the camera's view of the world at that moment (its stations' markers,
+//! landmark markers, QR stickers on the zones) as a scene, which the worker renders through the
+//! camera model, with noise and blur, and reads with the OpenCV pipeline. The run waits for the
+//! answer on its own thread, so a dry-run's virtual clock stands still meanwhile, as it did when
+//! the frame was rendered in this process. Each zone's homography is computed from the same camera
 //! model and the zone's observation pose, as a calibration against the table would give it.
 //! Faults and the time a frame takes are those of the simulated vision. A hand-held scanner's
 //! camera keeps the noise model: the simulated person does not aim it at a landmark.
 
+use crate::vision_worker::{Handle, Worker};
 use labflow_check::model::{Camera, Frame, Lab};
 use labflow_drivers::error::DriverError;
 use labflow_drivers::sim::devices::Shared;
 use labflow_drivers::sim::{FaultKind, SimLab, StickerKind};
 use labflow_drivers::traits::{MarkerDetection, QrDetection, Vision};
+use labflow_optics::sorting::PointPair;
+use labflow_optics::VisionError;
+use labflow_optics::{CameraModel, Homography, ItemKind, RenderOptions, Scene, SceneItem};
 use labflow_runtime::dryrun::SimCustomizer;
-use labflow_vision::sorting::PointPair;
-use labflow_vision::VisionError;
-use labflow_vision::{CameraModel, Homography, ItemKind, RenderOptions, RenderedVision, Scene, SceneItem, SceneSource};
 use nalgebra::{Matrix3, Point3};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -36,6 +40,9 @@ pub enum RenderedVisionError {
     /// The pixel → table homography of a zone cannot be computed from the camera model.
     #[error("zone `{zone}`: {source}")]
     Homography { zone: String, source: VisionError },
+    /// The vision worker cannot be found or started.
+    #[error("{0}")]
+    Worker(String),
 }
 
 /// The camera model of a simulated camera: its calibration file if it can be read, else a model
@@ -82,22 +89,20 @@ pub fn render_options(seed: u64) -> RenderOptions {
 }
 
 /// A camera's view of the simulated world as a scene to render.
-fn scene_source(world: Shared, camera: String) -> SceneSource {
-    Arc::new(move || {
-        let items = SimLab::view(&world, &camera)
-            .into_iter()
-            .map(|sticker| SceneItem {
-                camera_from_item: sticker.camera_from_sticker,
-                kind: match sticker.kind {
-                    StickerKind::Marker { dictionary, id, size } => {
-                        ItemKind::Marker { dictionary: dictionary_name(&dictionary), id, size_mm: size.get() }
-                    }
-                    StickerKind::Qr { text, size } => ItemKind::Qr { text, size_mm: size.get() },
-                },
-            })
-            .collect();
-        Scene { items }
-    })
+fn scene(world: &Shared, camera: &str) -> Scene {
+    let items = SimLab::view(world, camera)
+        .into_iter()
+        .map(|sticker| SceneItem {
+            camera_from_item: sticker.camera_from_sticker,
+            kind: match sticker.kind {
+                StickerKind::Marker { dictionary, id, size } => {
+                    ItemKind::Marker { dictionary: dictionary_name(&dictionary), id, size_mm: size.get() }
+                }
+                StickerKind::Qr { text, size } => ItemKind::Qr { text, size_mm: size.get() },
+            },
+        })
+        .collect();
+    Scene { items }
 }
 
 /// The pixel → zone homography of a camera on an arm's tool at the zone's observation pose,
@@ -121,19 +126,27 @@ pub fn zone_homography(
     Ok(*Homography::from_pairs(&pairs)?.matrix())
 }
 
-/// A rendered camera that takes the simulated vision's time and honours its faults.
+/// A rendered camera that takes the simulated vision's time and honours its faults. Each frame's
+/// noise is seeded by `options.seed` plus the frames rendered before it, so a run is
+/// reproducible.
 struct SimRenderedVision {
-    inner: Result<RenderedVision, VisionError>,
+    handle: Handle,
+    model: CameraModel,
+    options: RenderOptions,
+    frame: AtomicU64,
+    camera: String,
     world: Shared,
 }
 
 impl SimRenderedVision {
-    fn vision(&self) -> Result<&RenderedVision, DriverError> {
-        self.inner.as_ref().map_err(|e| DriverError::Unreachable { device: "vision".to_string(), reason: e.to_string() })
-    }
-
     fn fault(&self, kind: FaultKind) -> bool {
         self.world.lock().unwrap_or_else(|p| p.into_inner()).fault(kind)
+    }
+
+    /// The next frame's options and the scene it shows.
+    fn next(&self) -> (RenderOptions, Scene) {
+        let n = self.frame.fetch_add(1, Ordering::Relaxed);
+        (RenderOptions { seed: self.options.seed.wrapping_add(n), ..self.options }, scene(&self.world, &self.camera))
     }
 }
 
@@ -148,7 +161,8 @@ impl Vision for SimRenderedVision {
         if self.fault(FaultKind::MarkerNotSeen) {
             return Ok(Vec::new());
         }
-        self.vision()?.detect_markers(&dictionary_name(dictionary), size).await
+        let (options, scene) = self.next();
+        self.handle.rendered_markers(self.model, options, scene, &dictionary_name(dictionary), size)
     }
 
     async fn detect_qr(&self) -> Result<Vec<QrDetection>, DriverError> {
@@ -156,7 +170,8 @@ impl Vision for SimRenderedVision {
         if self.fault(FaultKind::QrUnreadable) {
             return Err(DriverError::QrUnreadable);
         }
-        self.vision()?.detect_qr().await
+        let (options, scene) = self.next();
+        self.handle.rendered_qr(self.model, options, scene)
     }
 }
 
@@ -192,13 +207,22 @@ pub fn customizer(lab: &Lab, base: &Path) -> Result<(SimCustomizer, Vec<String>)
             if zone.homography.is_some() { " (the simulated table's own, in place of the zone's calibration file)" } else { "" }
         ));
     }
+    // The worker is started once, here, so that a missing one is said before anything runs.
+    let worker = if models.is_empty() { None } else { Some(Worker::shared().map_err(RenderedVisionError::Worker)?) };
     let hook = move |sim: &mut SimLab| {
         let seed = sim.world.lock().unwrap_or_else(|p| p.into_inner()).config.seed;
         for (i, (camera, model)) in models.iter().enumerate() {
-            let source = scene_source(sim.world.clone(), camera.name.clone());
+            let Some(worker) = &worker else { break };
             let options = render_options(seed.wrapping_mul(1000).wrapping_add(i as u64 * 100_000_000));
-            let inner = RenderedVision::new(*model, source, options);
-            sim.devices.vision.insert(camera.name.clone(), Arc::new(SimRenderedVision { inner, world: sim.world.clone() }));
+            let vision = SimRenderedVision {
+                handle: Handle::new(worker.clone()),
+                model: *model,
+                options,
+                frame: AtomicU64::new(0),
+                camera: camera.name.clone(),
+                world: sim.world.clone(),
+            };
+            sim.devices.vision.insert(camera.name.clone(), Arc::new(vision));
         }
         for (zone, h) in &homographies {
             // The run's calibration errs as the zone's fit says (identity without one).

@@ -5,12 +5,13 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The crates' folders and the section of ARCHITECTURE.md that maps each.
-const CRATES: [(&str, &str); 7] = [
+const CRATES: [(&str, &str); 8] = [
     ("grammar", "### `grammar/`"),
     ("interpreter/check", "### `interpreter/check/`"),
     ("interpreter/runtime", "### `interpreter/runtime/`"),
     ("drivers", "### `drivers/`"),
     ("drivers/cell", "### `drivers/cell/`"),
+    ("drivers/optics", "### `drivers/optics/`"),
     ("drivers/vision", "### `drivers/vision/`"),
     (".", "### Root crate (`src/`)"),
 ];

@@ -96,7 +96,7 @@ pub enum Driver {
 
 /// Where a real camera's frames come from. The frames' size is the lab's `resolution`, which
 /// the camera's calibration is for.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum CameraSource {
     /// A V4L2 device (`/dev/video0`, or its index `0`).
     Usb { device: String },

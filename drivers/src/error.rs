@@ -4,7 +4,7 @@ use crate::units::Millimetres;
 pub use labflow_cell::limits::LimitViolation;
 
 /// A driver's failure. New kinds may be added; match with a wildcard.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum DriverError {
     #[error("marker {id} was not seen")]

@@ -51,7 +51,7 @@ pub trait Camera: Send + Sync {
 }
 
 /// A fiducial marker seen by a camera.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MarkerDetection {
     pub id: u32,
     /// The marker's pose in the camera's optical frame (z forward), mm.
@@ -61,7 +61,7 @@ pub struct MarkerDetection {
 }
 
 /// A decoded QR code.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct QrDetection {
     pub text: String,
     /// Corners in undistorted pixel coordinates.

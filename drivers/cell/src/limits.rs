@@ -30,7 +30,7 @@ pub struct Limits {
 }
 
 /// An axis-aligned box in an arm's base frame, corners in millimetres.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WorkBox {
     pub min: [Millimetres; 3],
     pub max: [Millimetres; 3],
@@ -128,7 +128,7 @@ impl Limits {
 }
 
 /// Why the limiter refused a command.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum LimitViolation {
     #[error("`{arm}`: the target is {distance:.1} from the base, beyond its reach of {reach:.1}")]

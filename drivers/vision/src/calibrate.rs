@@ -1,6 +1,7 @@
 //! Intrinsic calibration from views of a printed chessboard (OpenCV's `calibrateCamera`).
 
 use crate::camera::{CalibrationInfo, CameraModel};
+use crate::cv::CvError;
 use crate::error::{ensure_finite, VisionError};
 use crate::markers::isometry_from_rvec_tvec;
 use nalgebra::{Point2, Point3};

@@ -7,6 +7,7 @@
 //! camera_from_marker` lies from the mean over all samples: for exact data every sample sees the
 //! marker in the same place.
 
+use crate::cv::CvError;
 use crate::error::{ensure_finite, VisionError};
 use crate::markers::vec3_from_mat;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};

@@ -7,6 +7,7 @@
 //! bottom-left.
 
 use crate::camera::CameraModel;
+use crate::cv::{CvCamera, CvError};
 use crate::error::{ensure_finite, VisionError};
 use labflow_drivers::traits::MarkerDetection;
 use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector2, Vector3};

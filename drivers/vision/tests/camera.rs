@@ -5,6 +5,7 @@ mod common;
 use labflow_vision::camera::CalibrationInfo;
 use labflow_vision::opencv::core::{Mat, Point3d, Vector};
 use labflow_vision::render::{ItemKind, RenderOptions, Renderer, Scene, SceneItem};
+use labflow_vision::CvCamera;
 use labflow_vision::{CameraModel, VisionError};
 use nalgebra::{Point2, Point3};
 

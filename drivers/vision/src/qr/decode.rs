@@ -4,6 +4,7 @@
 //! are. Nothing here looks for codes: `locate` does.
 
 use super::{quad_area, quads_from_mat};
+use crate::cv::CvError;
 use crate::error::VisionError;
 use nalgebra::Point2;
 use opencv::core::{self, Mat, Point2f, Rect, Scalar, Size, Vector};

@@ -5,6 +5,7 @@
 
 use super::{intersect, quad_area, quads_from_mat};
 use crate::camera::CameraModel;
+use crate::cv::CvError;
 use crate::error::VisionError;
 use crate::sorting::{Homography, PointPair};
 use nalgebra::{Point2, Vector2};

@@ -26,6 +26,7 @@
 //! that decode.
 
 use crate::camera::CameraModel;
+use crate::cv::CvError;
 use crate::error::VisionError;
 use crate::render::to_grey;
 use decode::Decoder;

@@ -2,6 +2,7 @@
 //! four outer edges, each located along its length, which blur cannot round off.
 
 use super::Pixels;
+use crate::cv::CvError;
 use crate::error::VisionError;
 use crate::qr::{centroid, intersect};
 use nalgebra::{Point2, Vector2};

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum VisionError {
-    /// OpenCV itself reported an error; the message is OpenCV's.
+    /// OpenCV itself reported an error; the message is OpenCV's (`labflow-vision` makes these).
     #[error("OpenCV failed while {context}: {message}")]
     OpenCv { context: &'static str, message: String },
     /// A file could not be read or written.
@@ -21,7 +21,7 @@ pub enum VisionError {
     #[error("invalid camera model: {0}")]
     InvalidCamera(String),
     /// A marker dictionary name that is not one OpenCV ships.
-    #[error("unknown marker dictionary `{0}` (known: {known})", known = crate::markers::DICTIONARY_NAMES.join(", "))]
+    #[error("unknown marker dictionary `{0}` (known: {known})", known = labflow_drivers::traits::MARKER_DICTIONARIES.join(", "))]
     UnknownDictionary(String),
     /// A marker id that the dictionary does not contain.
     #[error("marker id {id} is not in dictionary `{dictionary}`, which has ids 0 to {}", count.saturating_sub(1))]
@@ -62,12 +62,7 @@ pub enum VisionError {
 }
 
 impl VisionError {
-    /// Wraps an OpenCV error with what was being done when it happened.
-    pub(crate) fn cv(context: &'static str) -> impl FnOnce(opencv::Error) -> VisionError {
-        move |e| VisionError::OpenCv { context, message: e.message }
-    }
-
-    pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> VisionError + '_ {
+    pub fn io(path: &Path) -> impl FnOnce(std::io::Error) -> VisionError + '_ {
         move |e| VisionError::Io { path: path.to_path_buf(), message: e.to_string() }
     }
 }
@@ -92,7 +87,7 @@ impl From<VisionError> for DriverError {
 }
 
 /// Checks that every number is finite, naming the first that is not.
-pub(crate) fn ensure_finite(what: &str, values: &[f64]) -> Result<(), VisionError> {
+pub fn ensure_finite(what: &str, values: &[f64]) -> Result<(), VisionError> {
     if values.iter().all(|v| v.is_finite()) {
         Ok(())
     } else {

@@ -7,13 +7,12 @@
 
 use crate::error::{ensure_finite, VisionError};
 use nalgebra::{Matrix2, Matrix3, Point2, Point3, Unit, Vector2, Vector3};
-use opencv::core::{Mat, MatTraitConst, Size};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::Path;
 
 /// Intrinsics and distortion of one camera at one resolution.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CameraModel {
     pub width: u32,
     pub height: u32,
@@ -90,23 +89,6 @@ impl CameraModel {
         self.distortion().iter().any(|&c| c != 0.0)
     }
 
-    /// The image size as OpenCV's `Size`.
-    pub fn size(&self) -> Size {
-        // `validate` bounds both dimensions by i32::MAX; saturate for unvalidated models.
-        Size::new(i32::try_from(self.width).unwrap_or(i32::MAX), i32::try_from(self.height).unwrap_or(i32::MAX))
-    }
-
-    /// K as a CV_64F Mat for OpenCV calls.
-    pub fn cv_camera_matrix(&self) -> Result<Mat, VisionError> {
-        let k = [[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]];
-        Mat::from_slice_2d(&k).map_err(VisionError::cv("building the camera matrix"))
-    }
-
-    /// The distortion coefficients as a 1 × 5 CV_64F Mat for OpenCV calls.
-    pub fn cv_distortion(&self) -> Result<Mat, VisionError> {
-        Mat::from_slice_2d(&[self.distortion()]).map_err(VisionError::cv("building the distortion coefficients"))
-    }
-
     /// Applies the lens distortion to a normalized image point (x/z, y/z).
     pub fn distort_normalized(&self, p: &Point2<f64>) -> Point2<f64> {
         let (x, y) = (p.x, p.y);
@@ -166,7 +148,7 @@ impl CameraModel {
 
     /// Removes the distortion from a distorted normalized point, starting Newton's method at
     /// `guess`. Rendering calls this with the neighbouring pixel's answer, which halves the work.
-    pub(crate) fn undistort_normalized_from(&self, distorted: &Point2<f64>, guess: &Point2<f64>) -> Option<Point2<f64>> {
+    pub fn undistort_normalized_from(&self, distorted: &Point2<f64>, guess: &Point2<f64>) -> Option<Point2<f64>> {
         let target = distorted.coords;
         let mut x = guess.coords;
         for _ in 0..UNDISTORT_MAX_ITERATIONS {
@@ -218,19 +200,6 @@ impl CameraModel {
     pub fn ray(&self, pixel: &Point2<f64>) -> Result<Unit<Vector3<f64>>, VisionError> {
         let n = self.undistort_normalized(pixel)?;
         Ok(Unit::new_normalize(Vector3::new(n.x, n.y, 1.0)))
-    }
-
-    /// The image as an ideal pinhole camera with the same K would have seen it.
-    pub fn undistort_image(&self, image: &Mat) -> Result<Mat, VisionError> {
-        self.validate()?;
-        if image.empty() {
-            return Err(VisionError::EmptyImage);
-        }
-        let k = self.cv_camera_matrix()?;
-        let d = self.cv_distortion()?;
-        let mut out = Mat::default();
-        opencv::calib3d::undistort(image, &mut out, &k, &d, &k).map_err(VisionError::cv("undistorting an image"))?;
-        Ok(out)
     }
 
     /// The calibration file text (see `to_toml_with`).
@@ -320,7 +289,7 @@ impl CameraModel {
 }
 
 /// Names the file in a parse error so the operator knows which one is wrong.
-pub(crate) fn with_path(e: VisionError, path: &Path) -> VisionError {
+pub fn with_path(e: VisionError, path: &Path) -> VisionError {
     match e {
         VisionError::Parse { what, message } => VisionError::Parse { what: format!("{} ({what})", path.display()), message },
         VisionError::InvalidCamera(m) => VisionError::InvalidCamera(format!("{}: {m}", path.display())),
@@ -331,7 +300,7 @@ pub(crate) fn with_path(e: VisionError, path: &Path) -> VisionError {
 /// A finite f64 as a TOML float that reads back bit-identically. Rust's `Debug` form is the
 /// shortest string that round-trips, always has a `.` or an exponent (so TOML reads a float, not
 /// an integer), and uses only syntax TOML accepts (`1e-7`, `-0.0`).
-pub(crate) fn toml_float(v: f64) -> String {
+pub fn toml_float(v: f64) -> String {
     format!("{v:?}")
 }
 

@@ -1,16 +1,73 @@
 //! `labflow calibrate camera | homography | hand-eye`: the calibrations a cell needs, from the
-//! data an operator collects, written to the files the lab declaration names.
+//! data an operator collects, written to the files the lab declaration names. The `labflow`
+//! command parses the command line and runs this in the vision worker
+//! (`labflow-vision calibrate ...`, [`labflow_optics::wire::CalibrateCommand`]), which prints
+//! the report and exits as the command does: 0 done, 1 a calibration the input does not
+//! determine, 2 a bad argument or input file.
 
+use crate::calibrate::{calibrate_files, CalibrationOptions, ChessboardSpec};
+use crate::handeye::{calibrate_eye_in_hand, HandEyeMethod, HandEyeSample};
+use crate::sorting::read_point_pairs_csv;
+use crate::{Homography, VisionError};
+use labflow_drivers::model::{Frame, Pose};
 use labflow_drivers::pose::rotation_from_rpy;
 use labflow_drivers::units::Degrees;
-use labflow_vision::calibrate::{calibrate_files, CalibrationOptions, ChessboardSpec};
-use labflow_vision::handeye::{calibrate_eye_in_hand, HandEyeMethod, HandEyeSample};
-use labflow_vision::sorting::read_point_pairs_csv;
-use labflow_vision::{Homography, VisionError};
+use labflow_optics::wire::CalibrateCommand;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde::Deserialize;
+use std::ffi::OsString;
 use std::fmt::Write as _;
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
+
+/// Runs one calibration from the worker's arguments after `calibrate`, printing its report on
+/// standard output or its error on standard error; returns the exit code.
+pub fn run(args: &[OsString]) -> i32 {
+    let command = match CalibrateCommand::from_args(args) {
+        Ok(command) => command,
+        Err(e) => {
+            eprintln_quietly(&format!("error: {e}"));
+            return 2;
+        }
+    };
+    let result = match command {
+        CalibrateCommand::Camera { images, board, square, free_k3, output } => match parse_board(&board) {
+            Ok(board) => camera(&images, board, square, free_k3, &output),
+            Err(e) => Err(Failure::Input(e)),
+        },
+        CalibrateCommand::Homography { pairs, output } => homography(&pairs, &output),
+        CalibrateCommand::HandEye { samples, method, arm, output } => match parse_method(&method) {
+            Ok(method) => hand_eye(&samples, method, &arm, output.as_deref()),
+            Err(e) => Err(Failure::Input(e)),
+        },
+    };
+    match result {
+        Ok(report) => {
+            let mut out = std::io::stdout().lock();
+            match out.write_all(report.as_bytes()).and_then(|()| out.flush()) {
+                // A closed pipe ends the output quietly, as every `labflow` command's does.
+                Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+                    eprintln_quietly(&format!("error: cannot write to standard output: {e}"));
+                    2
+                }
+                _ => 0,
+            }
+        }
+        Err(Failure::Input(message)) => {
+            eprintln_quietly(&format!("error: {message}"));
+            2
+        }
+        Err(Failure::Calibration(message)) => {
+            eprintln_quietly(&format!("error: {message}"));
+            1
+        }
+    }
+}
+
+/// A line on standard error; nothing more can be done when that fails.
+fn eprintln_quietly(line: &str) {
+    let _ = writeln!(std::io::stderr().lock(), "{line}");
+}
 
 /// Why a calibration produced nothing.
 #[derive(Debug)]
@@ -228,7 +285,7 @@ pub fn hand_eye(samples_file: &Path, method: HandEyeMethod, arm: &str, output: O
         samples.push(HandEyeSample { base_from_tool, camera_from_marker });
     }
     let result = calibrate_eye_in_hand(&samples, method)?;
-    let mount = labflow_check::model::Pose::from_isometry(&result.tool_from_camera, labflow_check::model::Frame::ArmTool(arm.to_string()));
+    let mount = Pose::from_isometry(&result.tool_from_camera, Frame::ArmTool(arm.to_string()));
     let mut out = String::new();
     let _ = writeln!(out, "{} samples, method {method:?}", samples.len());
     for (i, r) in result.residuals.iter().enumerate() {
