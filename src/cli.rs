@@ -363,6 +363,7 @@ pub(crate) type Resume = Option<crate::journaling::Resuming>;
 pub(crate) type Resume = Option<std::convert::Infallible>;
 
 /// A command line parsed again from a journal, to resume.
+#[cfg(feature = "runtime")]
 pub(crate) fn parse_again(args: &[String]) -> Result<Cli, String> {
     Cli::try_parse_from(std::iter::once("labflow".to_string()).chain(args.iter().cloned())).map_err(|e| e.to_string())
 }
@@ -451,6 +452,7 @@ pub(crate) fn dispatch(cli: Cli, resume: Resume) -> i32 {
         }
         #[cfg(feature = "runtime")]
         Command::Report { recording, out } => crate::report::report(&recording, &out),
+        #[cfg(feature = "runtime")]
         Command::Resume { run, in_doubt } => crate::journaling::resume(&run, in_doubt),
         #[cfg(feature = "runtime")]
         Command::Inspect { recording, format } => crate::recording::inspect(&recording, format == Format::Json),
