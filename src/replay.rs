@@ -115,11 +115,11 @@ impl RunObserver for Decisions {
             }
             RunEvent::StepEnded { time, step, attempt, outcome, what, subject } => {
                 let (kind, line) = self.started.lock().ok().and_then(|s| s.get(step).cloned()).unwrap_or_default();
-                let (outcome, failure) = match outcome {
-                    StepOutcome::Done => ("done".to_string(), None),
-                    StepOutcome::BodyFailed => ("body-failed".to_string(), None),
-                    StepOutcome::Failed { failure, .. } => ("failed".to_string(), Some(failure.clone())),
+                let failure = match outcome {
+                    StepOutcome::Failed { failure, .. } => Some(failure.clone()),
+                    StepOutcome::Done | StepOutcome::BodyFailed => None,
                 };
+                let outcome = outcome.name().to_string();
                 let decision = Decision {
                     step: *step,
                     attempt: *attempt,

@@ -412,14 +412,10 @@ impl RunObserver for Recorder {
                     subject: Some(subject.clone()),
                     ..StepEvent::default()
                 };
-                match outcome {
-                    StepOutcome::Done => event.outcome = Some("done"),
-                    StepOutcome::BodyFailed => event.outcome = Some("body-failed"),
-                    StepOutcome::Failed { failure, reason } => {
-                        event.outcome = Some("failed");
-                        event.failure = Some(failure.clone());
-                        event.reason = Some(reason.clone());
-                    }
+                event.outcome = Some(outcome.name());
+                if let StepOutcome::Failed { failure, reason } = outcome {
+                    event.failure = Some(failure.clone());
+                    event.reason = Some(reason.clone());
                 }
                 self.step_event(&channels, &event);
                 if self.live.load(Ordering::Relaxed) {

@@ -102,10 +102,8 @@ impl Executor<'_> {
                 }
             }
             StepKind::Move { to, .. } => {
-                if let Ok(RtValue::Pose(labflow_check::value::FramedPose { pose, frame: Some(frame) })) = self.eval(to) {
-                    if let Ok(world) = self.world_from(&frame) {
-                        self.resolved(step.id, String::new(), &(world * pose));
-                    }
+                if let Ok(world) = self.move_target(to) {
+                    self.resolved(step.id, String::new(), &world);
                 }
             }
             StepKind::Let { .. }

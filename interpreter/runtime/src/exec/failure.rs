@@ -165,6 +165,16 @@ pub(super) enum ExecError {
 }
 
 impl ExecError {
+    /// A failure a journal or a recording says a step met, by its kind's name: met again as it
+    /// was, or, for a name this labflow does not know, a step in doubt (`source`: where it was
+    /// read, `the journal`, `the recording`).
+    pub(super) fn replayed(source: &str, step: u32, failure: &str, reason: String) -> ExecError {
+        match DeviceFailure::from_name(failure) {
+            Some(failure) => ExecError::Replayed { failure, reason },
+            None => ExecError::InDoubt(format!("{source} says step {step} failed with `{failure}`, which this labflow does not know")),
+        }
+    }
+
     pub(super) fn reason(&self) -> String {
         self.to_string()
     }

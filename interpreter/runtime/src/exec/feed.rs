@@ -23,7 +23,6 @@ use super::schedule::Outcome;
 use super::Executor;
 use crate::journal::StepResult;
 use labflow_check::plan::Step;
-use labflow_drivers::error::DeviceFailure;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::sync::Mutex;
@@ -179,14 +178,7 @@ impl Executor<'_> {
         if let Some(failure) = reading.failure {
             // Where it was going, as the step would have resolved it before the device failed.
             self.resolve_target(step);
-            let reason = reading.reason.unwrap_or_default();
-            return Err(Outcome::Here(match DeviceFailure::from_name(&failure) {
-                Some(failure) => ExecError::Replayed { failure, reason },
-                None => ExecError::InDoubt(format!(
-                    "the recording says step {} failed with `{failure}`, which this labflow does not know",
-                    reading.step
-                )),
-            }));
+            return Err(Outcome::Here(ExecError::replayed("the recording", reading.step, &failure, reading.reason.unwrap_or_default())));
         }
         match self.step_once(step).await {
             Ok(()) => {}

@@ -83,6 +83,14 @@ impl Executor<'_> {
         }
     }
 
+    /// A move's target as a pose in `world`.
+    pub(super) fn move_target(&self, to: &Expr) -> Result<Isometry3<f64>, ExecError> {
+        match self.eval(to)? {
+            RtValue::Pose(FramedPose { pose, frame: Some(frame) }) => Ok(self.world_from(&frame)? * pose),
+            other => Err(ExecError::Type(format!("cannot move to {}", other.describe()))),
+        }
+    }
+
     /// A pick or place target as a pose in `world`, the station whose instrument it is at (a
     /// station, for its handover, or a pose in a station's `inst` frame), and what it is in words
     /// (the station or storage, the QR code, the frame of the pose).

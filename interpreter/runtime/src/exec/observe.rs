@@ -24,6 +24,17 @@ pub enum StepOutcome {
     BodyFailed,
 }
 
+impl StepOutcome {
+    /// `done`, `failed` or `body-failed`, as recordings and replays write it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            StepOutcome::Done => "done",
+            StepOutcome::Failed { .. } => "failed",
+            StepOutcome::BodyFailed => "body-failed",
+        }
+    }
+}
+
 /// One thing the run did.
 #[derive(Clone, Debug, PartialEq)]
 pub enum RunEvent {

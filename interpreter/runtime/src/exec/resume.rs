@@ -31,7 +31,6 @@ use super::{Executor, Localized};
 use crate::journal::{Journal, Past, Record, StepResult};
 use labflow_check::plan::{Resource, StationRef, Step, StepKind};
 use labflow_check::value::RtValue;
-use labflow_drivers::error::DeviceFailure;
 use std::sync::Arc;
 
 /// Asks a person whether a step in doubt finished: `Some(true)` it did, `Some(false)` it did not
@@ -123,13 +122,7 @@ impl Executor<'_> {
             }
             Past::Done(result) => return (self.apply(step, result).map_err(Outcome::Here), true),
             Past::Failed { failure, reason } => {
-                let error = match DeviceFailure::from_name(&failure) {
-                    Some(failure) => ExecError::Replayed { failure, reason },
-                    None => ExecError::InDoubt(format!(
-                        "the journal says step {} failed with `{failure}`, which this labflow does not know",
-                        step.id
-                    )),
-                };
+                let error = ExecError::replayed("the journal", step.id, &failure, reason);
                 if again {
                     start();
                     let _ = self.simulate(step).await;

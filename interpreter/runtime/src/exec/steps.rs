@@ -7,7 +7,7 @@ use super::{ExecError, Executor};
 use labflow_check::bounds::MAX_WAIT;
 use labflow_check::claims::Access;
 use labflow_check::plan::{Resource, Step, StepKind};
-use labflow_check::value::{FramedPose, RtValue};
+use labflow_check::value::RtValue;
 use labflow_drivers::traits::Intent;
 use labflow_drivers::units::MillimetresPerSecond;
 
@@ -101,10 +101,7 @@ impl Executor<'_> {
                 Ok(gripper.release().await?)
             }
             StepKind::Move { arm, to, speed } => {
-                let target = match self.eval(to)? {
-                    RtValue::Pose(FramedPose { pose, frame: Some(frame) }) => self.world_from(&frame)? * pose,
-                    other => return Err(ExecError::Type(format!("cannot move to {}", other.describe()))),
-                };
+                let target = self.move_target(to)?;
                 let speed = match speed {
                     Some(s) => {
                         let value = self.eval(s)?;
