@@ -164,6 +164,11 @@ pub fn planar<R: RngExt + ?Sized>(rng: &mut R, mm: f64, deg: f64) -> Isometry3<f
     let x = uniform(rng, mm);
     let y = uniform(rng, mm);
     let yaw = uniform(rng, deg);
+    planar_at(x, y, yaw)
+}
+
+/// The planar displacement of [`planar`] with its draws given: mm in x and y, deg about z.
+pub fn planar_at(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
     let zero = Degrees::new(0.0);
     Isometry3::from_parts(Translation3::new(x, y, 0.0), rotation_from_rpy(zero, zero, Degrees::new(yaw)))
 }
@@ -177,6 +182,12 @@ pub fn jitter<R: RngExt + ?Sized>(rng: &mut R, mm: f64, deg: f64) -> Isometry3<f
     let roll = normal(rng, deg);
     let pitch = normal(rng, deg);
     let yaw = normal(rng, deg);
+    jitter_at([x, y, z, roll, pitch, yaw])
+}
+
+/// The small rigid motion of [`jitter`] with its draws given: mm along x, y and z, then deg of
+/// roll, pitch and yaw.
+pub fn jitter_at([x, y, z, roll, pitch, yaw]: [f64; 6]) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::new(x, y, z), rotation_from_rpy(Degrees::new(roll), Degrees::new(pitch), Degrees::new(yaw)))
 }
 

@@ -3,8 +3,8 @@
 
 use labflow_cell::geometry::{
     average_poses, filtered_mean, fine_pose_least_squares, fine_pose_six_point, handover_in_world, ideal_touches, iqr_inliers, pose_error,
-    predict_placement, quartiles, ArmErrors, FinePose, GeometryError, Placing, Prediction, Probing, Rough, Source, TouchLayout, Touches,
-    SAMPLES,
+    predict_placement, predict_placement_monte_carlo, quartiles, ArmErrors, FinePose, GeometryError, Method, Placing, Prediction, Probing,
+    Rough, Source, TouchLayout, Touches, SAMPLES,
 };
 use labflow_cell::model::Tolerance;
 use labflow_cell::pose::{rotation_from_rpy, rpy_of};
@@ -612,4 +612,97 @@ fn handover_and_pose_error_in_closed_form() {
     let (_, tiny) = pose_error(&b, &(b * Isometry3::rotation(Vector3::y() * 1e-10)));
     assert!((tiny - 1e-10).abs() < 1e-15, "{tiny:e}");
     assert_eq!(pose_error(&b, &b), (0.0, 0.0));
+}
+
+/// Placements of every strategy over drawn cells (arms turned on their mounts, a 4-axis placing
+/// arm, one arm or two, quiet and noisy probes, spread and cramped layouts, the default errors),
+/// each predicted by the linear model and by full draws of the chain.
+fn drawn_placings() -> Vec<(String, Placing)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let mut out = Vec::new();
+    for case in 0..12 {
+        let mut between = |lo: f64, hi: f64| lo + (hi - lo) * rng.random::<f64>();
+        let spread = between(6.0, 90.0);
+        let depth = between(4.0, 25.0);
+        let layout = TouchLayout::new([
+            vec![p(0.0, 0.0, 0.0), p(spread, 0.0, 0.0), p(spread / 2.0, 0.8 * spread, 0.0)],
+            vec![p(0.0, -1.0, -depth), p(spread, -1.0, -depth)],
+            vec![p(spread + 1.0, 0.4 * spread, -depth)],
+        ])
+        .expect("a valid layout");
+        let turned = |yaw: f64| rotation_from_rpy(Degrees::new(0.0), Degrees::new(0.0), Degrees::new(yaw));
+        let localizer = ArmErrors { world_from_base: turned(between(-60.0, 60.0)), sigma: between(0.02, 0.1), level_tool: false };
+        let placer = ArmErrors { world_from_base: turned(between(-60.0, 60.0)), sigma: between(0.02, 0.1), level_tool: case % 3 == 2 };
+        let (rough, touch) =
+            [(Rough::Cv, true), (Rough::Vl, true), (Rough::VlCv, true), (Rough::Cv, false), (Rough::Vl, false), (Rough::VlCv, false)]
+                [case % 6];
+        let handover = Isometry3::from_parts(
+            Translation3::new(-between(40.0, 120.0), -between(60.0, 160.0), between(5.0, 20.0)),
+            rotation_from_rpy(Degrees::new(180.0), Degrees::new(0.0), Degrees::new(between(-30.0, 30.0))),
+        );
+        let placing = Placing {
+            rough,
+            inst_from_marker: layout.marker_from_inst().inverse(),
+            touch: touch.then(|| Probing { layout, tip_radius: TIP_RADIUS, contact_sigma: between(0.05, 0.3), approach: 10.0 }),
+            localizer: Some(localizer),
+            placer,
+            same_arm: case % 4 == 1,
+            world_from_inst: Isometry3::from_parts(
+                Translation3::new(between(450.0, 650.0), between(-100.0, 150.0), 80.0),
+                turned(between(-25.0, 25.0)),
+            ),
+            inst_from_handover: handover,
+            inst_from_target: handover * Isometry3::translation(0.0, 0.0, between(0.0, 10.0)),
+        };
+        out.push((format!("case {case}: {rough:?}{} spread {spread:.0} mm", if touch { " + touch" } else { "" }), placing));
+    }
+    out
+}
+
+#[test]
+fn the_linear_model_agrees_with_full_draws_of_the_chain() {
+    // The prediction linearizes the chain (a few dozen fits) where the Monte Carlo fits every one
+    // of its draws. The Monte Carlo's own figures move by about 0.6 % over seeds at 20,000 draws
+    // and the linear model's by 1.2 % at SAMPLES; the two stay within 5 % of each other, for the
+    // figure and for the share outside a tolerance set near it. A chain the linear model does not
+    // follow (a `vl` localization whose touches, displaced by docking and the disturbance, land
+    // on the wrong face now and then: gross errors no linear model has) is drawn in full, and
+    // agrees all the same.
+    let mut linearized = 0;
+    for (name, placing) in drawn_placings() {
+        let linear = predict_placement(&placing, &ErrorModel::DEFAULT, None, SAMPLES, 1).unwrap();
+        let full = predict_placement_monte_carlo(&placing, &ErrorModel::DEFAULT, None, 20_000, 2).unwrap();
+        eprintln!(
+            "{name}: linear {:.3} mm {:.3} deg ({:?}), full draws {:.3} mm {:.3} deg",
+            linear.position_95, linear.angle_95, linear.method, full.position_95, full.angle_95
+        );
+        assert_eq!(full.method, Method::MonteCarlo);
+        if linear.method != Method::MonteCarlo {
+            linearized += 1;
+        }
+        for (a, b, what) in [(linear.position_95, full.position_95, "position"), (linear.angle_95, full.angle_95, "angle")] {
+            assert!((a / b - 1.0).abs() < 0.05, "{name}: {what} {a} against {b}");
+        }
+        let tolerance = Tolerance { position: Millimetres::new(full.position_95 * 0.8), angle: None };
+        let linear = predict_placement(&placing, &ErrorModel::DEFAULT, Some(&tolerance), SAMPLES, 3).unwrap().outside.unwrap();
+        let full = predict_placement_monte_carlo(&placing, &ErrorModel::DEFAULT, Some(&tolerance), 20_000, 4).unwrap().outside.unwrap();
+        assert!((linear - full).abs() < 0.015, "{name}: {linear} outside against {full}");
+    }
+    assert!(linearized >= 8, "only {linearized} of 12 placements linearized");
+}
+
+#[test]
+fn a_chain_the_linear_model_cannot_follow_is_drawn_in_full() {
+    // A placing arm that levels its tool, sent to a target tilted right at the tilt it levels:
+    // half of the draws are levelled and half are not, a step no linear model follows. The
+    // checked draws see it, and every sample is a full draw.
+    let mut placing = touching(&example_layout(), 0.1);
+    placing.placer = ArmErrors { world_from_base: UnitQuaternion::identity(), sigma: 0.05, level_tool: true };
+    placing.same_arm = false;
+    let tilt = labflow_cell::limits::LEVELLED_TILT.get().to_radians();
+    placing.inst_from_target = handover() * Isometry3::rotation(Vector3::x() * tilt);
+    let prediction = predict_placement(&placing, &ErrorModel::DEFAULT, None, SAMPLES, 5).unwrap();
+    assert_eq!(prediction.method, Method::MonteCarlo, "{prediction:?}");
+    let full = predict_placement_monte_carlo(&placing, &ErrorModel::DEFAULT, None, SAMPLES, 5).unwrap();
+    assert_eq!(prediction.position_95, full.position_95);
 }

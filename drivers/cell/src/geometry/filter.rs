@@ -125,6 +125,22 @@ pub(crate) fn quantile_sorted(sorted: &[f64], p: f64) -> f64 {
     }
 }
 
+/// The p-quantile of non-empty values with the convention of [`quartiles`], without sorting them
+/// all: the two order statistics around it are selected (the values are reordered).
+pub(crate) fn quantile_select(values: &mut [f64], p: f64) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    let h = (values.len() - 1) as f64 * p.clamp(0.0, 1.0);
+    let below = h.floor() as usize;
+    let (_, &mut lower, rest) = values.select_nth_unstable_by(below, f64::total_cmp);
+    match rest.iter().copied().min_by(f64::total_cmp) {
+        // An infinite neighbour must give an infinite quantile, not ∞ − ∞ = NaN.
+        Some(above) if above != lower => lower + (h - below as f64) * (above - lower),
+        _ => lower,
+    }
+}
+
 /// [Q1 − k·IQR, Q3 + k·IQR] of the values.
 fn fences(values: &[f64], k: f64) -> Option<(f64, f64)> {
     let (q1, _, q3) = quartiles(values)?;
@@ -168,6 +184,21 @@ mod tests {
     fn quantile_with_an_infinite_neighbour_is_infinite() {
         assert_eq!(quantile_sorted(&[1.0, f64::INFINITY, f64::INFINITY], 0.9), f64::INFINITY);
         assert_eq!(quantile_sorted(&[1.0, 3.0], 1.0), 3.0);
+        assert_eq!(quantile_select(&mut [f64::INFINITY, 1.0, f64::INFINITY], 0.9), f64::INFINITY);
+        assert_eq!(quantile_select(&mut [3.0, 1.0], 1.0), 3.0);
+    }
+
+    #[test]
+    fn selecting_a_quantile_gives_what_sorting_gives() {
+        // n = 5: the 95th percentile at h = 3.8 → 4 + 0.8·(5 − 4) = 4.8, whatever the order.
+        assert_eq!(quantile_select(&mut [5.0, 1.0, 4.0, 2.0, 3.0], 0.95), 4.8);
+        assert!(quantile_select(&mut [], 0.5).is_nan());
+        let values: Vec<f64> = (0..1001).map(|i| ((i * 7919) % 1001) as f64 * 0.37).collect();
+        let mut sorted = values.clone();
+        sorted.sort_by(f64::total_cmp);
+        for p in [0.0, 0.05, 0.5, 0.95, 0.999, 1.0] {
+            assert_eq!(quantile_select(&mut values.clone(), p), quantile_sorted(&sorted, p), "p = {p}");
+        }
     }
 
     #[test]

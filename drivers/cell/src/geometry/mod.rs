@@ -10,7 +10,10 @@ pub mod predict;
 pub mod touch;
 
 pub use filter::{average_poses, filtered_mean, iqr_inliers, quartiles, FilteredPose};
-pub use predict::{predict_placement, ArmErrors, Placing, Prediction, Probing, Rough, Source, SAMPLES};
+pub use predict::{
+    predict_placement, predict_placement_monte_carlo, ArmErrors, Method, Placing, Prediction, Probing, Rough, Source, LINEAR_AGREEMENT,
+    LINEAR_CHECKS, LINEAR_STRAY, SAMPLES,
+};
 pub use touch::{
     fine_pose_least_squares, fine_pose_six_point, handover_in_world, ideal_touches, pose_error, FinePose, ProbeTarget, TouchLayout, Touches,
 };

@@ -12,11 +12,12 @@
 //! the distance between the released tool pose and the true handover in the handover frame's
 //! x–y plane (height excluded), and the rotation angle between them.
 
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
-use rand::SeedableRng;
+use nalgebra::{Isometry3, Matrix5, Point3, SymmetricEigen, Translation3, UnitQuaternion, Vector2, Vector3, Vector5};
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 
-use super::filter::quantile_sorted;
+use super::filter::quantile_select;
 use super::touch::{fine_pose_least_squares, ideal_touches, TouchLayout, Touches};
 use super::GeometryError;
 use crate::model::Tolerance;
@@ -125,10 +126,37 @@ pub struct Prediction {
     pub position_sources: Vec<(Source, f64)>,
     /// The same for the angle error.
     pub angle_sources: Vec<(Source, f64)>,
+    /// How the figures were computed.
+    pub method: Method,
 }
 
-/// Predicts a placement's 95th-percentile error by a seeded Monte Carlo (ChaCha8Rng from `seed`)
-/// of `samples` draws of every error the simulator draws for it:
+/// How a prediction's figures were computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// The chain linearized about the drawing (each draw moved by one unit both ways: a pair of
+    /// evaluations of the whole chain, touches and fit included, per draw), the linear model
+    /// sampled `samples` times, and `checked` full draws of the chain found within
+    /// [`LINEAR_AGREEMENT`] of it.
+    Linear { checked: usize },
+    /// `samples` full draws of the chain: the linear model strayed from it, or a touch of the
+    /// nominal, perturbed or checked chain met no face.
+    MonteCarlo,
+}
+
+/// How many full draws of the chain the linear model must agree with before its figures are used.
+pub const LINEAR_CHECKS: usize = 64;
+
+/// How far the RMS of the checked draws' errors may be from the linear model's for the same
+/// draws, as a share of the larger (position and angle apart), before the prediction falls back
+/// to full draws of the chain.
+pub const LINEAR_AGREEMENT: f64 = 0.03;
+
+/// How far one checked draw's error may be from the linear model's, as a share of the model's
+/// RMS error.
+pub const LINEAR_STRAY: f64 = 0.3;
+
+/// Predicts a placement's 95th-percentile error from `samples` seeded draws (ChaCha8Rng from
+/// `seed`) of every error the simulator draws for it:
 ///
 /// - the instrument's disturbance, and with `vl` the base's docking error (the waypoint error
 ///   cancels for `cv` and touches: the arms, the camera and the probe ride on the base with the
@@ -142,9 +170,15 @@ pub struct Prediction {
 ///   added, read back through the declared mount, and fitted by least squares;
 /// - the placing arm's repeatability at the place, along its base's axes.
 ///
-/// A sample whose noisy touches cannot be fitted counts as an infinite error. A draw where a touch
-/// meets no face is drawn again (the run's localization fails and is retried, or stops, and
-/// places nothing); when that happens more often than not, the prediction is refused.
+/// The errors are small beside the cell, so the placement error is nearly linear in them: the
+/// chain is evaluated at the drawing and with each draw moved one unit (σ, or the half-width of a
+/// uniform draw) either way, and the linear model these evaluations give is sampled with the same
+/// distributions: a few dozen least-squares fits instead of one per sample. Before its figures
+/// are used, [`LINEAR_CHECKS`] full draws of the chain are held to it; when one strays (a target
+/// near the tilt a 4-axis arm levels, a touch near a face's edge) or a touch meets no face, every
+/// sample is a full draw instead ([`Method::MonteCarlo`]), as [`predict_placement_monte_carlo`].
+/// Each source's share of the error comes from the linear model (exact second moments, not
+/// sampled ones).
 pub fn predict_placement(
     placing: &Placing,
     errors: &ErrorModel,
@@ -152,81 +186,240 @@ pub fn predict_placement(
     samples: usize,
     seed: u64,
 ) -> Result<Prediction, GeometryError> {
-    validate(placing, errors, samples)?;
-    let needs_arm = placing.rough != Rough::Vl || placing.touch.is_some();
-    // `vl` alone measures nothing through an arm, whichever the statement names.
-    let localizer = match (&placing.localizer, needs_arm) {
-        (Some(arm), true) => Some(arm),
-        (None, true) => return Err(GeometryError::InvalidArgument("localizing with a camera or a probe needs the arm that does".into())),
-        (_, false) => None,
-    };
-    let a = placing.world_from_inst;
-    let im = placing.inst_from_marker;
-    let (h, t) = (placing.inst_from_handover, placing.inst_from_target);
-    if let Some(probing) = &placing.touch {
-        // Fitting noise-free touches first reports a degenerate layout (or a bad tip radius) as an
-        // error rather than as a sea of failed samples.
-        let truth = a * im;
-        fine_pose_least_squares(&probing.layout, &ideal_touches(&probing.layout, &truth, probing.tip_radius), probing.tip_radius, &truth)?;
+    let chain = Chain::new(placing, errors, samples)?;
+    let linear = chain.linearize();
+    if let Some(model) = &linear {
+        if let Some(prediction) = chain.sample_linear(model, tolerance, samples, seed) {
+            return Ok(prediction);
+        }
     }
-    let r_l = localizer.map(|l| l.world_from_base).unwrap_or_else(UnitQuaternion::identity);
-    let r_g = placing.placer.world_from_base;
+    chain.monte_carlo(linear.as_ref(), tolerance, samples, seed)
+}
 
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut positions = Vec::with_capacity(samples);
-    let mut angles = Vec::with_capacity(samples);
-    let mut position_moments: Vec<(Source, f64)> = Vec::new();
-    let mut angle_moments: Vec<(Source, f64)> = Vec::new();
-    let mut misses = 0usize;
-    let mut outside = 0usize;
-    while positions.len() < samples {
-        // The truth of this draw.
-        let disturbance = twin::planar(&mut rng, errors.disturbance_mm, errors.disturbance_deg);
+/// [`predict_placement`] with every sample a full draw of the chain: the reference the linear
+/// model is held to (`drivers/cell/tests/geometry.rs`), and what it falls back to.
+///
+/// A sample whose noisy touches cannot be fitted counts as an infinite error. A draw where a touch
+/// meets no face is drawn again (the run's localization fails and is retried, or stops, and
+/// places nothing); when that happens more often than not, the prediction is refused.
+pub fn predict_placement_monte_carlo(
+    placing: &Placing,
+    errors: &ErrorModel,
+    tolerance: Option<&Tolerance>,
+    samples: usize,
+    seed: u64,
+) -> Result<Prediction, GeometryError> {
+    let chain = Chain::new(placing, errors, samples)?;
+    chain.monte_carlo(chain.linearize().as_ref(), tolerance, samples, seed)
+}
+
+/// One of a sample's draws.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Part {
+    /// The instrument's disturbance: x, y (mm), yaw (deg).
+    Disturbance(usize),
+    /// Where docking leaves the base: x, y, yaw.
+    Docking(usize),
+    /// The localizing and the placing arms' mount errors along their bases' axes, mm.
+    MountL(usize),
+    MountG(usize),
+    /// The marker pose's error: x, y, z (mm), roll, pitch, yaw (deg).
+    Marker(usize),
+    /// Touch `n`'s read-out error along axis `k`: the contact noise and the localizing arm's
+    /// repeatability, which add as normal deviates.
+    Contact(usize, usize),
+    /// Where the placing arm ends its move, along its base's axes.
+    RepeatG(usize),
+}
+
+/// A draw's part, its scale (the half-width of a uniform draw, σ of a normal one) and its law.
+#[derive(Clone, Copy, Debug)]
+struct Draw {
+    part: Part,
+    scale: f64,
+    uniform: bool,
+}
+
+impl Draw {
+    /// The variance of the draw in its own unit (a fraction of its scale).
+    fn variance(&self) -> f64 {
+        if self.uniform {
+            1.0 / 3.0
+        } else {
+            1.0
+        }
+    }
+}
+
+/// The errors of one sample, in mm and degrees.
+#[derive(Clone, Debug, Default)]
+struct Noise {
+    disturbance: [f64; 3],
+    docking: [f64; 3],
+    mount_l: Vector3<f64>,
+    mount_g: Vector3<f64>,
+    marker: [f64; 6],
+    contacts: Vec<Vector3<f64>>,
+    repeat_g: Vector3<f64>,
+}
+
+/// What one sample gives: the position error in the true handover's x–y plane (mm) and the
+/// rotation from the true handover to the tool (its scaled axis, radians), or why it gives none.
+enum Outcome {
+    Placed {
+        position: Vector2<f64>,
+        rotation: Vector3<f64>,
+    },
+    /// The noisy touches cannot be fitted: an infinite error.
+    Unfit,
+    /// A touch met no face: the localization fails and places nothing.
+    Miss,
+}
+
+/// The chain linearized: its outcome at the drawing (position, then rotation) and each draw's
+/// column of the Jacobian, in the draw's own unit.
+struct LinearModel {
+    at_zero: Vector5<f64>,
+    columns: Vec<Vector5<f64>>,
+}
+
+/// The chain of one placement: what every sample evaluates.
+struct Chain<'a> {
+    placing: &'a Placing,
+    localizer: Option<&'a ArmErrors>,
+    draws: Vec<Draw>,
+    touches: usize,
+    /// σ of the localizing arm's repeatability and of the probe's contact noise: the shares of a
+    /// touch's read-out error.
+    arm_sigma: f64,
+    contact_sigma: f64,
+}
+
+impl<'a> Chain<'a> {
+    fn new(placing: &'a Placing, errors: &ErrorModel, samples: usize) -> Result<Chain<'a>, GeometryError> {
+        validate(placing, errors, samples)?;
+        let needs_arm = placing.rough != Rough::Vl || placing.touch.is_some();
+        // `vl` alone measures nothing through an arm, whichever the statement names.
+        let localizer = match (&placing.localizer, needs_arm) {
+            (Some(arm), true) => Some(arm),
+            (None, true) => {
+                return Err(GeometryError::InvalidArgument("localizing with a camera or a probe needs the arm that does".into()))
+            }
+            (_, false) => None,
+        };
+        if let Some(probing) = &placing.touch {
+            // Fitting noise-free touches first reports a degenerate layout (or a bad tip radius)
+            // as an error rather than as a sea of failed samples.
+            let truth = placing.world_from_inst * placing.inst_from_marker;
+            fine_pose_least_squares(
+                &probing.layout,
+                &ideal_touches(&probing.layout, &truth, probing.tip_radius),
+                probing.tip_radius,
+                &truth,
+            )?;
+        }
+        let mut draws = Vec::new();
+        let mut add = |part: &dyn Fn(usize) -> Part, scales: &[f64], uniform: bool| {
+            for (k, &scale) in scales.iter().enumerate() {
+                // An error of no size is no draw, as the simulator's `twin` draws none.
+                if scale > 0.0 {
+                    draws.push(Draw { part: part(k), scale, uniform });
+                }
+            }
+        };
+        add(&Part::Disturbance, &[errors.disturbance_mm, errors.disturbance_mm, errors.disturbance_deg], true);
+        if matches!(placing.rough, Rough::Vl | Rough::VlCv) {
+            add(&Part::Docking, &[errors.docking_mm, errors.docking_mm, errors.docking_deg], true);
+        }
+        if localizer.is_some() {
+            add(&Part::MountL, &[errors.mount_mm; 3], true);
+        }
+        if !(placing.same_arm && localizer.is_some()) {
+            add(&Part::MountG, &[errors.mount_mm; 3], true);
+        }
+        if matches!(placing.rough, Rough::Cv | Rough::VlCv) {
+            let (mm, deg) = (errors.marker_mm, errors.marker_deg);
+            add(&Part::Marker, &[mm, mm, mm, deg, deg, deg], false);
+        }
+        let arm_sigma = localizer.map(|l| l.sigma).unwrap_or(0.0);
+        let (mut touches, mut contact_sigma) = (0, 0.0);
+        if let Some(probing) = &placing.touch {
+            touches = probing.layout.faces().iter().map(Vec::len).sum();
+            contact_sigma = probing.contact_sigma;
+            let read = (contact_sigma.powi(2) + arm_sigma.powi(2)).sqrt();
+            for n in 0..touches {
+                add(&|k| Part::Contact(n, k), &[read; 3], false);
+            }
+        }
+        add(&Part::RepeatG, &[placing.placer.sigma; 3], false);
+        Ok(Chain { placing, localizer, draws, touches, arm_sigma, contact_sigma })
+    }
+
+    /// The errors of a sample whose draws, each in its own unit, are `x`.
+    fn noise(&self, x: &[f64]) -> Noise {
+        let mut noise = Noise { contacts: vec![Vector3::zeros(); self.touches], ..Noise::default() };
+        for (draw, &x) in self.draws.iter().zip(x) {
+            let value = draw.scale * x;
+            match draw.part {
+                Part::Disturbance(k) => noise.disturbance[k] = value,
+                Part::Docking(k) => noise.docking[k] = value,
+                Part::MountL(k) => noise.mount_l[k] = value,
+                Part::MountG(k) => noise.mount_g[k] = value,
+                Part::Marker(k) => noise.marker[k] = value,
+                Part::Contact(n, k) => {
+                    if let Some(contact) = noise.contacts.get_mut(n) {
+                        contact[k] = value;
+                    }
+                }
+                Part::RepeatG(k) => noise.repeat_g[k] = value,
+            }
+        }
+        noise
+    }
+
+    /// One sample's draws, each in its own unit.
+    fn draw(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
+        self.draws.iter().map(|d| if d.uniform { rng.random_range(-1.0..=1.0) } else { StandardNormal.sample(rng) }).collect()
+    }
+
+    /// The chain the simulator runs, for one sample's errors.
+    fn evaluate(&self, noise: &Noise) -> Outcome {
+        let placing = self.placing;
+        let a = placing.world_from_inst;
+        let im = placing.inst_from_marker;
+        let (h, t) = (placing.inst_from_handover, placing.inst_from_target);
+        let r_l = self.localizer.map(|l| l.world_from_base).unwrap_or_else(UnitQuaternion::identity);
+        let r_g = placing.placer.world_from_base;
+        // The truth of this sample.
+        let [dx, dy, dyaw] = noise.disturbance;
+        let disturbance = twin::planar_at(dx, dy, dyaw);
         let docking = match placing.rough {
-            Rough::Vl | Rough::VlCv => twin::planar(&mut rng, errors.docking_mm, errors.docking_deg),
+            Rough::Vl | Rough::VlCv => twin::planar_at(noise.docking[0], noise.docking[1], noise.docking[2]),
             Rough::Cv => Isometry3::identity(),
         };
         let world_from_inst = docking.inverse() * a * disturbance;
         // Where each arm's base truly is, as a displacement in `world`.
-        let mount_l = match localizer {
-            Some(_) => r_l * twin::mount_error(&mut rng, errors.mount_mm).translation.vector,
-            None => Vector3::zeros(),
-        };
-        let mount_g = if placing.same_arm && localizer.is_some() {
-            mount_l
-        } else {
-            r_g * twin::mount_error(&mut rng, errors.mount_mm).translation.vector
-        };
+        let mount_l = if self.localizer.is_some() { r_l * noise.mount_l } else { Vector3::zeros() };
+        let mount_g = if placing.same_arm && self.localizer.is_some() { mount_l } else { r_g * noise.mount_g };
         // What the executor believes: a pose it measures through the localizing arm is off by
         // that arm's mount error, since it reads it through the declared mount.
         let believed = Translation3::from(-mount_l);
         let rough_marker = match placing.rough {
             Rough::Vl => a * im,
-            Rough::Cv | Rough::VlCv => believed * world_from_inst * im * twin::jitter(&mut rng, errors.marker_mm, errors.marker_deg),
+            Rough::Cv | Rough::VlCv => believed * world_from_inst * im * twin::jitter_at(noise.marker),
         };
         let estimate = match &placing.touch {
             None => rough_marker * im.inverse(),
             Some(probing) => {
-                let sigma_l = localizer.map(|l| l.sigma).unwrap_or(0.0);
-                let Some(touches) = touch(probing, &rough_marker, &(world_from_inst * im), &mount_l, sigma_l, &mut rng) else {
-                    misses += 1;
-                    if misses > samples {
-                        return Err(GeometryError::ProbeMisses { misses, draws: misses + positions.len() });
-                    }
-                    continue;
+                let Some(touches) = touch(probing, &rough_marker, &(world_from_inst * im), &mount_l, &noise.contacts) else {
+                    return Outcome::Miss;
                 };
                 match fine_pose_least_squares(&probing.layout, &touches, probing.tip_radius, &rough_marker) {
                     Ok(fit) => fit.world_from_inst,
-                    Err(_) => {
-                        positions.push(f64::INFINITY);
-                        angles.push(f64::INFINITY);
-                        outside += 1;
-                        continue;
-                    }
+                    Err(_) => return Outcome::Unfit,
                 }
             }
         };
-
         // The place: the arm is sent to the target as the executor computes it, levelled if it
         // keeps its tool level, and ends its move off it by its repeatability and its mount error.
         let mut target = estimate * t;
@@ -236,92 +429,245 @@ pub fn predict_placement(
                 target.rotation = r_g * crate::limits::level(&in_base).rotation;
             }
         }
-        let repeat_g = r_g * twin::normal_vector(&mut rng, placing.placer.sigma);
+        let repeat_g = r_g * noise.repeat_g;
         let tool = Isometry3::from_parts(Translation3::from(target.translation.vector + mount_g + repeat_g), target.rotation);
         let truth = world_from_inst * h;
-
         // What the simulator reports: the offset in the true handover's x–y plane, and the angle.
-        let in_handover = |v: &Vector3<f64>| -> Vector2<f64> { (truth.rotation.inverse() * v).xy() };
-        let error = in_handover(&(tool.translation.vector - truth.translation.vector));
-        let angle = truth.rotation.angle_to(&tool.rotation);
-        positions.push(error.norm());
-        angles.push(angle);
-        if let Some(tol) = tolerance {
-            if error.norm() > tol.position.get() || tol.angle.is_some_and(|a| angle.to_degrees() > a.get()) {
+        let position = (truth.rotation.inverse() * (tool.translation.vector - truth.translation.vector)).xy();
+        let rotation = (truth.rotation.inverse() * tool.rotation).scaled_axis();
+        Outcome::Placed { position, rotation }
+    }
+
+    fn evaluate_at(&self, x: &[f64]) -> Option<Vector5<f64>> {
+        match self.evaluate(&self.noise(x)) {
+            Outcome::Placed { position, rotation } => Some(stack(&position, &rotation)),
+            Outcome::Unfit | Outcome::Miss => None,
+        }
+    }
+
+    /// The chain at the drawing and each draw's central difference over one unit either way;
+    /// `None` when a touch of one of these evaluations meets no face or cannot be fitted.
+    fn linearize(&self) -> Option<LinearModel> {
+        let mut x = vec![0.0; self.draws.len()];
+        let at_zero = self.evaluate_at(&x)?;
+        let mut columns = Vec::with_capacity(self.draws.len());
+        for (i, draw) in self.draws.iter().enumerate() {
+            // A normal draw moves by σ; a uniform one by half its half-width, which keeps the
+            // touches of a `vl` localization, displaced by docking and the disturbance, on their
+            // faces.
+            let step = if draw.uniform { 0.5 } else { 1.0 };
+            x[i] = step;
+            let plus = self.evaluate_at(&x)?;
+            x[i] = -step;
+            let minus = self.evaluate_at(&x)?;
+            x[i] = 0.0;
+            columns.push((plus - minus) / (2.0 * step));
+        }
+        Some(LinearModel { at_zero, columns })
+    }
+
+    /// The linear model's figures, once [`LINEAR_CHECKS`] full draws agree with it; `None` when
+    /// one does not.
+    fn sample_linear(&self, model: &LinearModel, tolerance: Option<&Tolerance>, samples: usize, seed: u64) -> Option<Prediction> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let linear = |x: &[f64]| model.columns.iter().zip(x).fold(model.at_zero, |sum, (column, x)| sum + column * *x);
+        // The RMS of the model's position and angle errors, the scale a full draw is held to.
+        let rms = |rows: std::ops::Range<usize>| -> f64 {
+            let mean = model.at_zero.rows(rows.start, rows.len()).norm_squared();
+            let spread: f64 =
+                model.columns.iter().zip(&self.draws).map(|(c, d)| c.rows(rows.start, rows.len()).norm_squared() * d.variance()).sum();
+            (mean + spread).sqrt()
+        };
+        let (rms_position, rms_angle) = (rms(0..2), rms(2..5));
+        // The figures are lengths: the linear model is held to the lengths of the errors of the
+        // same draws, their mean squares over all the checks (the instrument's own turn, a draw of
+        // degrees, turns the errors measured in its frame against those of the arms, which stay
+        // put, a little differently in each draw, but not the spread of their lengths), and each
+        // draw's alone, more loosely, for a step no mean hides (a tool levelled in some draws).
+        let mut squares = [[0.0; 2]; 2];
+        let (mut checked, mut misses) = (0, 0);
+        while checked < LINEAR_CHECKS {
+            let x = self.draw(&mut rng);
+            let full = match self.evaluate(&self.noise(&x)) {
+                Outcome::Placed { position, rotation } => stack(&position, &rotation),
+                // A touch that meets no face fails the localization, which places nothing: drawn
+                // again, as in the full draws, unless it is common.
+                Outcome::Miss if misses < LINEAR_CHECKS / 4 => {
+                    misses += 1;
+                    continue;
+                }
+                Outcome::Miss | Outcome::Unfit => return None,
+            };
+            checked += 1;
+            let model = linear(&x);
+            for (k, (start, len, rms)) in [(0, 2, rms_position), (2, 3, rms_angle)].into_iter().enumerate() {
+                let (full, model) = (full.rows(start, len).norm(), model.rows(start, len).norm());
+                if (full - model).abs() > LINEAR_STRAY * rms + 1e-7 {
+                    return None;
+                }
+                squares[k][0] += full * full;
+                squares[k][1] += model * model;
+            }
+        }
+        for ([full, model], floor) in squares.into_iter().zip([1e-7, 1e-9]) {
+            let (full, model) = ((full / LINEAR_CHECKS as f64).sqrt(), (model / LINEAR_CHECKS as f64).sqrt());
+            if (full - model).abs() > LINEAR_AGREEMENT * full.max(model) + floor {
+                return None;
+            }
+        }
+        // The normal draws enter only as their sum through the model, itself normal: five deviates
+        // through the square root of its covariance stand for all of them. The uniform ones are
+        // drawn one by one.
+        let mut covariance = Matrix5::zeros();
+        let mut uniform = Vec::new();
+        for (column, draw) in model.columns.iter().zip(&self.draws) {
+            if draw.uniform {
+                uniform.push(*column);
+            } else {
+                covariance += column * column.transpose();
+            }
+        }
+        let eigen = SymmetricEigen::new(covariance);
+        let root = eigen.eigenvectors * Matrix5::from_diagonal(&eigen.eigenvalues.map(|v| v.max(0.0).sqrt()));
+        let mut positions = Vec::with_capacity(samples);
+        let mut angles = Vec::with_capacity(samples);
+        let mut outside = 0usize;
+        for _ in 0..samples {
+            let mut y = model.at_zero;
+            for column in &uniform {
+                y += column * rng.random_range(-1.0..=1.0);
+            }
+            let w = Vector5::from_fn(|_, _| StandardNormal.sample(&mut rng));
+            y += root * w;
+            let (position, angle) = (y.rows(0, 2).norm(), y.rows(2, 3).norm());
+            positions.push(position);
+            angles.push(angle);
+            if tolerance.is_some_and(|tol| outside_tolerance(tol, position, angle)) {
                 outside += 1;
             }
         }
+        Some(self.figures(positions, angles, outside, tolerance, samples, misses, Some(model), Method::Linear { checked: LINEAR_CHECKS }))
+    }
 
-        // Each source's part, for the shares: the arms' parts are plain displacements; the target's
-        // offset is what it would be with no error at all; the localization's is the rest.
-        let mounts = in_handover(&(mount_g - mount_l));
-        let placing_arm = in_handover(&repeat_g);
-        let nominal_target = world_from_inst * t;
-        let offset = in_handover(&(nominal_target.translation.vector - truth.translation.vector));
-        let localization = error - mounts - placing_arm - offset;
-        let localization_angle = (world_from_inst * t).rotation.angle_to(&(estimate * t).rotation);
-        add(&mut position_moments, Source::Mounts, mounts.norm_squared());
-        add(&mut position_moments, Source::PlacingArm, placing_arm.norm_squared());
-        add(&mut position_moments, Source::Target, offset.norm_squared());
-        add(&mut angle_moments, Source::Target, truth.rotation.angle_to(&nominal_target.rotation).powi(2));
-        match (&placing.touch, placing.rough) {
-            (Some(probing), _) => {
-                // Contact noise and the arm's repeatability are both normal per contact and go
-                // through the same fit: they share its error as their variances do.
-                let sigma_l = localizer.map(|l| l.sigma).unwrap_or(0.0);
-                let total = probing.contact_sigma.powi(2) + sigma_l.powi(2);
-                let contact = if total > 0.0 { probing.contact_sigma.powi(2) / total } else { 1.0 };
-                for (source, share) in [(Source::Contact, contact), (Source::ProbingArm, 1.0 - contact)] {
-                    add(&mut position_moments, source, share * localization.norm_squared());
-                    add(&mut angle_moments, source, share * localization_angle.powi(2));
+    fn monte_carlo(
+        &self,
+        model: Option<&LinearModel>,
+        tolerance: Option<&Tolerance>,
+        samples: usize,
+        seed: u64,
+    ) -> Result<Prediction, GeometryError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut positions = Vec::with_capacity(samples);
+        let mut angles = Vec::with_capacity(samples);
+        let mut misses = 0usize;
+        let mut outside = 0usize;
+        while positions.len() < samples {
+            let x = self.draw(&mut rng);
+            match self.evaluate(&self.noise(&x)) {
+                Outcome::Miss => {
+                    misses += 1;
+                    if misses > samples {
+                        return Err(GeometryError::ProbeMisses { misses, draws: misses + positions.len() });
+                    }
                 }
-            }
-            (None, Rough::Cv | Rough::VlCv) => {
-                add(&mut position_moments, Source::Marker, localization.norm_squared());
-                add(&mut angle_moments, Source::Marker, localization_angle.powi(2));
-            }
-            (None, Rough::Vl) => {
-                // Docking and the disturbance each alone, to share the localization's part between
-                // them.
-                for (source, alone) in [(Source::Docking, docking.inverse() * a), (Source::Disturbance, a * disturbance)] {
-                    let moved = alone * h;
-                    let offset = in_handover(&((a * h).translation.vector - moved.translation.vector));
-                    add(&mut position_moments, source, offset.norm_squared());
-                    add(&mut angle_moments, source, moved.rotation.angle_to(&(a * h).rotation).powi(2));
+                Outcome::Unfit => {
+                    positions.push(f64::INFINITY);
+                    angles.push(f64::INFINITY);
+                    outside += 1;
+                }
+                Outcome::Placed { position, rotation } => {
+                    let (position, angle) = (position.norm(), rotation.norm());
+                    positions.push(position);
+                    angles.push(angle);
+                    if tolerance.is_some_and(|tol| outside_tolerance(tol, position, angle)) {
+                        outside += 1;
+                    }
                 }
             }
         }
+        Ok(self.figures(positions, angles, outside, tolerance, samples, misses, model, Method::MonteCarlo))
     }
-    positions.sort_by(f64::total_cmp);
-    angles.sort_by(f64::total_cmp);
-    Ok(Prediction {
-        position_95: quantile_sorted(&positions, 0.95),
-        angle_95: quantile_sorted(&angles, 0.95).to_degrees(),
-        outside: tolerance.map(|_| outside as f64 / samples as f64),
-        samples,
-        misses,
-        position_sources: shares(position_moments),
-        angle_sources: shares(angle_moments),
-    })
+
+    #[allow(clippy::too_many_arguments)]
+    fn figures(
+        &self,
+        mut positions: Vec<f64>,
+        mut angles: Vec<f64>,
+        outside: usize,
+        tolerance: Option<&Tolerance>,
+        samples: usize,
+        misses: usize,
+        model: Option<&LinearModel>,
+        method: Method,
+    ) -> Prediction {
+        let (position_sources, angle_sources) = match model {
+            Some(model) => (shares(self.moments(model, 0..2)), shares(self.moments(model, 2..5))),
+            None => (Vec::new(), Vec::new()),
+        };
+        Prediction {
+            position_95: quantile_select(&mut positions, 0.95),
+            angle_95: quantile_select(&mut angles, 0.95).to_degrees(),
+            outside: tolerance.map(|_| outside as f64 / samples as f64),
+            samples,
+            misses,
+            position_sources,
+            angle_sources,
+            method,
+        }
+    }
+
+    /// Each source's part of the second moment of the model's `rows` (position or rotation): a
+    /// draw's column squared times its variance, and the place pose's own offset from the
+    /// handover, which is the model at the drawing. A touch's read-out error is the contact noise
+    /// and the localizing arm's repeatability, shared as their variances are.
+    fn moments(&self, model: &LinearModel, rows: std::ops::Range<usize>) -> Vec<(Source, f64)> {
+        let mut moments = Vec::new();
+        add(&mut moments, Source::Target, model.at_zero.rows(rows.start, rows.len()).norm_squared());
+        let read = self.contact_sigma.powi(2) + self.arm_sigma.powi(2);
+        let contact = if read > 0.0 { self.contact_sigma.powi(2) / read } else { 1.0 };
+        for (column, draw) in model.columns.iter().zip(&self.draws) {
+            let moment = column.rows(rows.start, rows.len()).norm_squared() * draw.variance();
+            match draw.part {
+                Part::Disturbance(_) => add(&mut moments, Source::Disturbance, moment),
+                Part::Docking(_) => add(&mut moments, Source::Docking, moment),
+                Part::MountL(_) | Part::MountG(_) => add(&mut moments, Source::Mounts, moment),
+                Part::Marker(_) => add(&mut moments, Source::Marker, moment),
+                Part::Contact(..) => {
+                    add(&mut moments, Source::Contact, contact * moment);
+                    add(&mut moments, Source::ProbingArm, (1.0 - contact) * moment);
+                }
+                Part::RepeatG(_) => add(&mut moments, Source::PlacingArm, moment),
+            }
+        }
+        moments
+    }
 }
 
-/// The touches of one draw: each probe target of the rough pose, started where the truly mounted
-/// arm starts it, meets the true instrument; the arm reads the contact with the contact noise
-/// and its own repeatability, through its declared mount. `None` when a touch meets no face.
+fn outside_tolerance(tolerance: &Tolerance, position: f64, angle: f64) -> bool {
+    position > tolerance.position.get() || tolerance.angle.is_some_and(|a| angle.to_degrees() > a.get())
+}
+
+fn stack(position: &Vector2<f64>, rotation: &Vector3<f64>) -> Vector5<f64> {
+    Vector5::new(position.x, position.y, rotation.x, rotation.y, rotation.z)
+}
+
+/// The touches of one sample: each probe target of the rough pose, started where the truly
+/// mounted arm starts it, meets the true instrument; the arm reads the contact with its read-out
+/// error (the contact noise and its own repeatability), through its declared mount. `None` when a
+/// touch meets no face.
 fn touch(
     probing: &Probing,
     rough_marker: &Isometry3<f64>,
     true_marker: &Isometry3<f64>,
     mount: &Vector3<f64>,
-    arm_sigma: f64,
-    rng: &mut ChaCha8Rng,
+    errors: &[Vector3<f64>],
 ) -> Option<Touches> {
     let mut touches = Touches { faces: [Vec::new(), Vec::new(), Vec::new()] };
-    for target in probing.layout.probe_targets(rough_marker, probing.tip_radius, probing.approach) {
+    for (n, target) in probing.layout.probe_targets(rough_marker, probing.tip_radius, probing.approach).into_iter().enumerate() {
         let start = target.start + mount;
         let (_, contact) =
             probing.layout.contact(true_marker, &start, &target.direction.into_inner(), 3.0 * probing.approach, probing.tip_radius)?;
-        let read = contact + twin::normal_vector(rng, probing.contact_sigma) + twin::normal_vector(rng, arm_sigma);
+        let read = contact + errors.get(n).copied().unwrap_or_else(Vector3::zeros);
         touches.faces[target.face].push(Point3::from(read.coords - mount));
     }
     Some(touches)
