@@ -19,6 +19,7 @@ pub mod loader;
 pub mod lower;
 pub mod motion;
 pub mod plan;
+pub mod reference;
 pub mod schema;
 pub mod script;
 pub mod source;

@@ -199,12 +199,36 @@ impl LabBuilder<'_> {
     }
 }
 
-const PROBE_SPEC: KindSpec =
-    KindSpec { keyword: "probe", doc: "", fields: &[], model: None, actions: false, sub_blocks: &[], entries: EntryKeys::FieldsOnly };
-const FINGERS_SPEC: KindSpec =
-    KindSpec { keyword: "fingers", doc: "", fields: &[], model: None, actions: false, sub_blocks: &[], entries: EntryKeys::FieldsOnly };
-const VACUUM_SPEC: KindSpec =
-    KindSpec { keyword: "vacuum", doc: "", fields: &[], model: None, actions: false, sub_blocks: &[], entries: EntryKeys::FieldsOnly };
+const PROBE_SPEC: KindSpec = KindSpec {
+    keyword: "probe",
+    doc: "",
+    fields: &[],
+    model: None,
+    actions: false,
+    sub_blocks: &[],
+    entries: EntryKeys::FieldsOnly,
+    example: "",
+};
+const FINGERS_SPEC: KindSpec = KindSpec {
+    keyword: "fingers",
+    doc: "",
+    fields: &[],
+    model: None,
+    actions: false,
+    sub_blocks: &[],
+    entries: EntryKeys::FieldsOnly,
+    example: "",
+};
+const VACUUM_SPEC: KindSpec = KindSpec {
+    keyword: "vacuum",
+    doc: "",
+    fields: &[],
+    model: None,
+    actions: false,
+    sub_blocks: &[],
+    entries: EntryKeys::FieldsOnly,
+    example: "",
+};
 
 /// Names for evaluations that resolve nothing (unit checks of values already computed).
 struct NoNames;
