@@ -283,7 +283,7 @@ pub const BASE: KindSpec = KindSpec {
     fields: &[
         required("arms", FieldTy::RefList(Kind::Arm), "The arms mounted on the base.").example("[r1, r2]"),
         field("max_speed", SPEED, "Driving speed limit.").example("1 m/s").defaults_to("the model's `max_speed`"),
-        field("driver", FieldTy::Text, DRIVER_DOC).example("\"simulated\"").defaults_to("\"simulated\""),
+        field("driver", FieldTy::Text, DRIVER_DOC).example("\"simulated\""),
         field("address", FieldTy::Text, "Network address of the base's controller.").example("\"10.0.0.20\""),
     ],
     model: Some(ModelKind::BaseModel),
@@ -299,9 +299,7 @@ pub const ARM: KindSpec = KindSpec {
     keyword: "arm",
     doc: "A robot arm. `arm r1: ur5e { ... }` takes its envelope and limits from the model.",
     fields: &[
-        field("mount", FieldTy::Pose, "Where the arm's base stands, e.g. `pose(y: 250 mm) in world`.")
-            .example("pose(y: 250 mm) in world")
-            .defaults_to("pose() in world"),
+        field("mount", FieldTy::Pose, "Where the arm's base stands, e.g. `pose(y: 250 mm) in world`.").example("pose(y: 250 mm) in world"),
         field("tool", FieldTy::Tool, "A fixed tool on the flange, such as a touch probe.").example("probe { tip: 10 mm, stem: 30 mm }"),
         field("gripper", FieldTy::Gripper, "The gripper on the flange.").example("fingers { open: 130 mm, force: 40 N }"),
         field("camera", FieldTy::Ref(Kind::Camera), "A camera carried on the arm's tool.").example("wrist"),
@@ -315,7 +313,7 @@ pub const ARM: KindSpec = KindSpec {
         field("max_force", FORCE, "Contact force limit for this cell.").example("20 N").defaults_to("20 N"),
         field("payload", MASS, "Payload limit (overrides the model).").example("5 kg").defaults_to("the model's `payload`"),
         field("home", FieldTy::Pose, "A safe pose to return to.").example("pose(x: 300 mm, z: 400 mm, roll: 180 deg) in world"),
-        field("driver", FieldTy::Text, DRIVER_DOC).example("\"simulated\"").defaults_to("\"simulated\""),
+        field("driver", FieldTy::Text, DRIVER_DOC).example("\"simulated\""),
         field("address", FieldTy::Text, "Network address of the arm's controller.").example("\"10.0.0.11\""),
     ],
     model: Some(ModelKind::ArmModel),
@@ -342,7 +340,7 @@ pub const CAMERA: KindSpec = KindSpec {
             .defaults_to("the origin of its frame"),
         field("intrinsics", FieldTy::Text, "Calibration file with the intrinsics and distortion.").example("\"calib/wrist.toml\""),
         field("resolution", FieldTy::Resolution, "Image size in pixels, `(width, height)`.").example("(1920, 1080)"),
-        field("driver", FieldTy::Text, DRIVER_DOC).example("\"simulated\"").defaults_to("\"simulated\""),
+        field("driver", FieldTy::Text, DRIVER_DOC).example("\"simulated\""),
         field("device", FieldTy::Text, "Device path or address.").example("\"/dev/video0\""),
     ],
     model: None,
@@ -371,7 +369,7 @@ pub const STATION: KindSpec = KindSpec {
             FieldTy::Capture,
             "What the nest forgives: how far off (and turned) a plate let go at the handover may be and still seat, guided by the nest's lead-in.",
         ).example("3 mm, 2 deg").defaults_to("the model's `capture`, else 3 mm, 2 deg"),
-        field("driver", FieldTy::Text, DRIVER_DOC).example("\"simulated\"").defaults_to("\"simulated\""),
+        field("driver", FieldTy::Text, DRIVER_DOC).example("\"simulated\""),
         field("address", FieldTy::Text, "Network address of the instrument.").example("\"10.0.0.30\""),
     ],
     model: Some(ModelKind::Instrument),
@@ -481,7 +479,7 @@ pub const SCANNER: KindSpec = KindSpec {
     fields: &[
         required("camera", FieldTy::Ref(Kind::Camera), "The scanner's camera.").example("scam"),
         required("markers", FieldTy::Ref(Kind::Markers), "The markers it localizes from.").example("ws"),
-        field("tip", FieldTy::Pose, "The scanner's tip in the camera frame (the point put on the object).").example("pose(z: 120 mm) in scam").defaults_to("the camera's origin"),
+        field("tip", FieldTy::Pose, "The scanner's tip in the camera frame (the point put on the object).").example("pose(z: 120 mm) in scam"),
         field("button", FieldTy::Count, "The digital input of its button.").example("0"),
         field(
             "fuse",
