@@ -1,8 +1,6 @@
 //! The command line.
 
-#[cfg(feature = "runtime")]
-use crate::output::out;
-use crate::output::{errln, outln};
+use crate::output::{errln, out, outln};
 use crate::render::{self, Style};
 use clap::{Parser, Subcommand, ValueEnum};
 use labflow_check::loader::DiskFileSystem;
@@ -286,8 +284,22 @@ enum Command {
     },
     /// Serve editors over the language server protocol, on stdin and stdout.
     Lsp,
-    /// Explain a diagnostic code, e.g. `labflow explain E0301`.
-    Explain { code: String },
+    /// Explain a diagnostic code, e.g. `labflow explain E0301`; `--list` lists every code.
+    Explain {
+        #[arg(required_unless_present = "list")]
+        code: Option<String>,
+        /// List every diagnostic code with its title.
+        #[arg(long, conflicts_with = "code")]
+        list: bool,
+    },
+    /// The language reference: a declaration kind and its fields (`labflow doc station`), a
+    /// statement (`for`), `statements`, `builtins`, `units`, `frames`; with no topic, the topics.
+    Doc {
+        topic: Option<String>,
+        /// Print in Markdown; with no topic, the whole reference (`docs/reference.md`).
+        #[arg(long)]
+        markdown: bool,
+    },
 }
 
 #[cfg(feature = "runtime")]
@@ -496,7 +508,9 @@ pub(crate) fn dispatch(cli: Cli, resume: Resume) -> i32 {
         Command::Calibrate(command) => calibrate(command),
         Command::Fmt { files, check } => fmt(&files, check, style),
         Command::Lsp => crate::lsp::run(),
-        Command::Explain { code } => explain(&code),
+        Command::Explain { code: Some(code), list: false } => explain(&code),
+        Command::Explain { .. } => explain_list(),
+        Command::Doc { topic, markdown } => doc(topic.as_deref(), markdown),
     }
 }
 
@@ -964,6 +978,50 @@ fn explain(code: &str) -> i32 {
             EXIT_USAGE
         }
     }
+}
+
+/// Every diagnostic code with its title, errors before warnings, each in order.
+fn explain_list() -> i32 {
+    let mut docs: Vec<&codes::CodeDoc> = codes::CODES.iter().collect();
+    docs.sort_by_key(|d| (!d.code.starts_with('E'), d.code));
+    let mut severity = ' ';
+    for doc in docs {
+        let first = doc.code.chars().next().unwrap_or(' ');
+        if first != severity {
+            if severity != ' ' {
+                outln!();
+            }
+            outln!("{}", if first == 'E' { "Errors:" } else { "Warnings:" });
+            severity = first;
+        }
+        outln!("  {}  {}", doc.code, doc.title);
+    }
+    outln!("\n`labflow explain CODE` says what one means, with an example and the fix.");
+    EXIT_OK
+}
+
+/// `labflow doc [TOPIC]`.
+fn doc(topic: Option<&str>, markdown: bool) -> i32 {
+    match topic {
+        None if markdown => out_text(&crate::doc::markdown()),
+        None => out_text(&crate::doc::list()),
+        Some(name) => match crate::doc::topic(name) {
+            Some(text) => out_text(&text),
+            None => {
+                errln!("error: no topic `{name}` in the reference");
+                match crate::doc::nearest(name) {
+                    Some(near) => errln!("  did you mean `{near}`?"),
+                    None => errln!("  `labflow doc` lists the topics"),
+                }
+                EXIT_USAGE
+            }
+        },
+    }
+}
+
+fn out_text(text: &str) -> i32 {
+    out!("{text}");
+    EXIT_OK
 }
 
 fn indent(text: &str) -> String {

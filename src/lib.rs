@@ -11,6 +11,7 @@ mod cameras;
 pub mod cells;
 pub mod cli;
 pub mod diff;
+pub mod doc;
 #[cfg(feature = "runtime")]
 pub mod dry_run;
 #[cfg(feature = "runtime")]

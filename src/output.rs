@@ -89,8 +89,7 @@ pub fn finish() -> Option<String> {
     STDOUT_FAILURE.lock().ok().and_then(|mut failure| failure.take())
 }
 
-/// `print!` to [`stdout`] (only dry-runs' reports use it).
-#[cfg_attr(not(feature = "runtime"), allow(unused_macros))]
+/// `print!` to [`stdout`] (dry-runs' reports and `labflow doc`).
 macro_rules! out {
     ($($arg:tt)*) => {{
         use std::io::Write as _;
@@ -114,6 +113,4 @@ macro_rules! errln {
     }};
 }
 
-#[cfg(feature = "runtime")]
-pub(crate) use out;
-pub(crate) use {errln, outln};
+pub(crate) use {errln, out, outln};

@@ -111,6 +111,30 @@ fn explain_prints_the_code_doc() {
 }
 
 #[test]
+fn explain_list_names_every_code_with_its_title_in_order() {
+    let out = labflow(&["explain", "--list"]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).expect("utf-8");
+    let listed: Vec<(String, String)> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("  "))
+        .filter_map(|l| l.split_once("  "))
+        .map(|(code, title)| (code.to_string(), title.to_string()))
+        .collect();
+    let mut expected: Vec<(String, String)> =
+        labflow_check::codes::CODES.iter().map(|d| (d.code.to_string(), d.title.to_string())).collect();
+    // Errors first, then warnings, each by code.
+    expected.sort_by_key(|(code, _)| (!code.starts_with('E'), code.clone()));
+    assert_eq!(listed, expected);
+    let errors = text.find("Errors:").expect("an errors heading");
+    let warnings = text.find("Warnings:").expect("a warnings heading");
+    assert!(errors < warnings && text[..warnings].contains("E0301  frame not linked"), "{text}");
+    // A code and the list together, or neither, is a usage mistake.
+    assert_eq!(labflow(&["explain", "--list", "E0301"]).status.code(), Some(2));
+    assert_eq!(labflow(&["explain"]).status.code(), Some(2));
+}
+
+#[test]
 fn dry_run_prints_a_timeline_and_a_summary() {
     let out = labflow(&["dry-run", "protocols/qr_sort.lab"]);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
