@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 
 /// A coordinate frame.
-#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "kind", content = "of", rename_all = "snake_case")]
 pub enum Frame {
     /// The cell's frame. On a mobile base, the base's own frame, shared by the arms it carries.
@@ -52,7 +52,7 @@ impl fmt::Display for Frame {
 /// missing inside an expression such as `pose(x: 1 mm)`). At run time poses are isometries with
 /// their frame (`labflow_check::value::FramedPose`). In JSON each field is a plain number in its
 /// unit and `frame` is the frame (or null).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Pose<F = Frame> {
     pub x: Millimetres,
     pub y: Millimetres,
@@ -119,7 +119,7 @@ impl Pose<Option<Frame>> {
 }
 
 /// Everything the lab block declares.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Lab {
     pub name: String,
     pub bases: Vec<Base>,
@@ -139,7 +139,7 @@ pub struct Lab {
 }
 
 /// What a script function may use before it is stopped (`scripts NAME { ... }` in the lab).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ScriptLimits {
     /// Rhai operations per call.
     pub operations: u64,
@@ -211,7 +211,7 @@ impl Lab {
 }
 
 /// The kinds of device a driver may drive.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum DeviceKind {
     Arm,
@@ -255,7 +255,7 @@ pub fn driver(name: &str) -> Option<&'static DriverInfo> {
 }
 
 /// The real device a run connects to, as the lab declares it: which driver, and where.
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Connection {
     /// A name of [`DRIVERS`] that drives this kind of device.
     #[serde(default)]
@@ -267,7 +267,7 @@ pub struct Connection {
 }
 
 /// A mobile base carrying arms.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Base {
     pub name: String,
     pub model: Option<String>,
@@ -286,7 +286,7 @@ pub struct Base {
     pub connection: Connection,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Arm {
     pub name: String,
     pub model: Option<String>,
@@ -339,7 +339,7 @@ impl Arm {
 /// An arm's joints as its data sheet gives them: the geometry by name
 /// ([`crate::kinematics::LevelArm::NAMES`]), the joints' top speed and the time they take from
 /// rest to it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Joints {
     pub kinematics: String,
     pub top_speed: DegreesPerSecond,
@@ -360,7 +360,7 @@ impl Joints {
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Tool {
     /// A touch probe with a spherical tip: tip diameter and stem length, and the standard
@@ -368,7 +368,7 @@ pub enum Tool {
     Probe { tip: Millimetres, stem: Millimetres, noise: Millimetres },
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Gripper {
     /// Parallel fingers: opening width and grip force.
@@ -377,7 +377,7 @@ pub enum Gripper {
     Vacuum { output: u32 },
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Camera {
     pub name: String,
     /// The frame the camera is fixed to (`r1.tool`, `world`); `None` for a hand-held camera.
@@ -390,7 +390,7 @@ pub struct Camera {
     pub connection: Connection,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Station {
     pub name: String,
     /// The instrument model it was declared from, if any.
@@ -427,7 +427,7 @@ impl Station {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ActionRole {
     /// Opens the instrument to take a plate.
@@ -449,14 +449,14 @@ impl ActionRole {
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct InstrumentAction {
     pub name: String,
     pub duration: Seconds,
     pub role: Option<ActionRole>,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct FiducialMarker {
     /// `aruco` or `apriltag`.
     pub family: String,
@@ -469,13 +469,13 @@ pub struct FiducialMarker {
 
 /// Touch points in the marker frame on three mutually perpendicular faces: the first face has
 /// at least three points, the second at least two, the third at least one.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct TouchPoints {
     pub frame: Frame,
     pub faces: Vec<TouchFace>,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct TouchFace {
     pub name: String,
     /// mm, in the marker frame.
@@ -489,7 +489,7 @@ pub const DEFAULT_TOLERANCE: Tolerance = Tolerance { position: Millimetres::new(
 /// (a reader that images wells, a pipetting head over a deck), judged on the placement's
 /// `position_error` (in the handover's x–y plane) and `angle_error`. A placement outside it may
 /// still seat: the nest's [`Capture`] says that.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Tolerance {
     pub position: Millimetres,
     pub angle: Option<Degrees>,
@@ -500,7 +500,7 @@ pub struct Tolerance {
 /// `angle` of its orientation (`capture: 4 mm, 2 deg`). Beyond that, up to [`PARTIAL_SEATING`] ×
 /// both, the plate comes to rest on the chamfer, cocked: [`Seating::Partial`]; beyond that it
 /// misses the nest. A placement is judged against it by [`Capture::judge`].
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Capture {
     pub lateral: Millimetres,
     /// When not declared, the turn that moves the plate's corners by `lateral` (see
@@ -579,7 +579,7 @@ impl Capture {
 
 /// How a plate let go at a station's nest came to rest (see [`Capture::judge`]). Written in
 /// kebab case in JSON: `seated`, `partial`, `missed`, `dropped-high`, `crashed`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Seating {
     /// In the nest: the lead-in pulled it onto its seat.
@@ -609,7 +609,7 @@ impl Seating {
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Storage {
     pub name: String,
     pub at: Pose,
@@ -618,7 +618,7 @@ pub struct Storage {
 }
 
 /// A work surface watched by a camera, e.g. a table with QR-labelled parts.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Zone {
     pub name: String,
     pub camera: String,
@@ -634,14 +634,14 @@ pub struct Zone {
 }
 
 /// A map from label to drop pose.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Bins {
     pub name: String,
     pub entries: Vec<(String, Pose)>,
 }
 
 /// Fiducial markers at known poses (the scanner workflow's landmarks).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct MarkerSet {
     pub name: String,
     pub family: String,
@@ -651,7 +651,7 @@ pub struct MarkerSet {
 }
 
 /// A hand-held camera with a button, localised from a marker set.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Scanner {
     pub name: String,
     pub camera: String,
@@ -665,7 +665,7 @@ pub struct Scanner {
 }
 
 /// Which markers a scanner's pose comes from, in each frame (`fuse: "nearest"` or `"all"`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Fuse {
     /// The nearest marker of the set (the study's method): its placement error is the
@@ -690,13 +690,13 @@ impl Fuse {
 }
 
 /// A digital input used as a trigger.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Button {
     pub name: String,
     pub input: Option<u32>,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Labware {
     pub name: String,
     /// Length × width.

@@ -12,7 +12,7 @@ use serde::Serialize;
 use std::sync::{Arc, Mutex};
 
 /// Where an instrument is in its cycle: receive → (a plate placed) → run → give → (picked).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Phase {
     /// Nothing inside, not open.
@@ -28,7 +28,7 @@ pub enum Phase {
 }
 
 /// What an instrument is asked to do, as its cycle sees it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Operation {
     /// An action with a role: `receive`, `run` or `give`.
@@ -41,7 +41,7 @@ pub enum Operation {
 
 /// A breach of what the checker proves, seen as it happened. Each names the plan step that was
 /// running (the one begun last, when several run at once).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, schemars::JsonSchema)]
 #[serde(tag = "violation", rename_all = "kebab-case")]
 pub enum Violation {
     /// A gripper opened with nothing in it: a `place` or `release` from an empty gripper (E0401).

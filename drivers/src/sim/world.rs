@@ -27,7 +27,7 @@ use std::sync::Arc;
 /// `angle_error` the angle of the rotation between them, `height` how far the release was above
 /// the seat along the nest's upward normal (the handover's z axis, turned to point up when it
 /// points down, as a gripper's tool axis does; negative below the seat).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Placement {
     pub station: String,
     /// The arm that let it go.
@@ -53,7 +53,7 @@ pub struct Placement {
 /// whose `at` pose is nearest the release, within [`NEST_REACH`] of it in its plane, when no
 /// station's nest is nearer. Its figures are those of a [`Placement`], against the storage's
 /// `at` pose; a storage declares no nest, so it is judged against no capture or tolerance.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Stored {
     pub storage: String,
     pub arm: String,
@@ -68,7 +68,7 @@ pub struct Stored {
 
 /// A plate let go over no station's nest and no storage (further than [`NEST_REACH`] from every
 /// one in its plane): the simulated cell cannot say where it ended up, and the run is no success.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Loose {
     pub arm: String,
     /// Where the tool was, in `world`, mm.
@@ -79,7 +79,7 @@ pub struct Loose {
 }
 
 /// A pick at a place found by vision (a QR part, a scanned target).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Pick {
     pub what: String,
     /// Distance in the table's plane from the object's true position to the tool (Euclidean).
@@ -119,14 +119,14 @@ pub enum StickerKind {
 pub const REJECT_BIN: &str = "reject";
 
 /// A part dropped into a bin.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Sorted {
     pub label: String,
     pub bin: String,
     pub correct: bool,
 }
 
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct SimReport {
     pub placements: Vec<Placement>,
     /// Plates let go into storage.

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 /// drop without a word, leaving the index unbound).
 pub const FORMAT: &str = "labflow-plan/3";
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Plan {
     pub format: String,
     pub protocol: String,
@@ -37,7 +37,7 @@ pub struct Plan {
     pub scripts: crate::script::ScriptSet,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Param {
     pub name: String,
     #[serde(rename = "type")]
@@ -45,7 +45,7 @@ pub struct Param {
     pub value: PlanValue,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Step {
     /// Unique within the plan, in source order.
     pub id: u32,
@@ -70,14 +70,14 @@ pub struct Step {
 }
 
 /// `on failure retry N` and `recover { ... }`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Handler {
     pub retry: Option<Expr>,
     pub recover: Option<Vec<Step>>,
 }
 
 /// Something a step reads or changes while it runs.
-#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "kind", content = "of", rename_all = "snake_case")]
 pub enum Resource {
     /// An arm: its pose (what its tool frame resolves through), its gripper and its probe.
@@ -105,14 +105,14 @@ impl Resource {
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "by", content = "name", rename_all = "snake_case")]
 pub enum StationRef {
     Name(String),
     Var(String),
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "step", rename_all = "snake_case")]
 pub enum StepKind {
     Let {
@@ -220,7 +220,7 @@ pub enum StepKind {
     },
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Rough {
     /// From docking on the VL marker and the station's nominal pose.
@@ -246,13 +246,13 @@ impl Rough {
     }
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Branch {
     pub condition: Expr,
     pub body: Vec<Step>,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "expr", rename_all = "snake_case")]
 pub enum Expr {
     Const { value: PlanValue },
@@ -269,21 +269,21 @@ pub enum Expr {
     InFrame { value: Box<Expr>, frame: FramePath },
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Arg {
     pub name: Option<String>,
     pub value: Expr,
 }
 
 /// A frame written in the source: `world`, or a member of an entity or variable (`s.inst`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "path", rename_all = "snake_case")]
 pub enum FramePath {
     Known { frame: Frame },
     Of { base: Box<Expr>, member: Option<String> },
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum PlanValue {
     Bool {
@@ -521,4 +521,21 @@ pub fn param_value(value: &Value) -> Option<PlanValue> {
         Value::Num(n) if n.as_count().is_none() => Some(PlanValue::Number { value: Num::to_f64(*n) }),
         other => PlanValue::from_value(other),
     }
+}
+
+/// The JSON Schema (draft 2020-12) of a type as it serializes (`schemars`, reading the same
+/// serde attributes as the serializer), its `format` property fixed to `format`: what
+/// `docs/schema/` holds.
+pub fn schema_of<T: schemars::JsonSchema>(format: &str) -> serde_json::Value {
+    let generator = schemars::generate::SchemaSettings::draft2020_12().for_serialize().into_generator();
+    let mut schema = generator.into_root_schema_for::<T>().to_value();
+    if let Some(properties) = schema.get_mut("properties").and_then(serde_json::Value::as_object_mut) {
+        properties.insert("format".to_string(), serde_json::json!({ "description": "The format and its version.", "const": format }));
+    }
+    schema
+}
+
+/// The schema of `labflow plan --json`.
+pub fn json_schema() -> serde_json::Value {
+    schema_of::<Plan>(FORMAT)
 }

@@ -119,7 +119,7 @@ impl SourceMap {
 }
 
 /// A one-based position, as people read them.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Location {
     pub file: String,
     pub line: usize,

@@ -223,7 +223,7 @@ pub fn format_float(value: f64) -> String {
 }
 
 /// Exponents of the base dimensions: length, time, mass, angle, pixels.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Dim(pub [i8; 5]);
 
 impl Dim {

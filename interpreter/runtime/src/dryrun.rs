@@ -48,7 +48,7 @@ pub const FORMAT: &str = "labflow-dry-run/2";
 pub const MONTE_CARLO_FORMAT: &str = "labflow-monte-carlo/2";
 
 /// One dry-run: what the executor did and what the simulated world saw.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, schemars::JsonSchema)]
 pub struct DryRun {
     /// [`FORMAT`].
     pub format: &'static str,
@@ -72,7 +72,7 @@ pub struct DryRun {
 /// Why a run that finished did not succeed. The placements' are their outcomes
 /// (`labflow_drivers::model::Seating`), each a failure of its own kind: a plate that did not seat
 /// in its nest is not where the next step expects it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Problem {
     /// A plate came to rest on its nest's chamfer, cocked: let go just beyond the capture.
@@ -328,7 +328,7 @@ impl RunObserver for TruthObserver {
 /// The errors of the picks that held, named as the studies name them: per axis (the mean of
 /// the absolute error along x and along y), Euclidean (the mean distance in the plane), and the
 /// repeatability (the spread of picks of one object about that object's own mean, pooled).
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct PickStats {
     pub picks: usize,
     pub held: usize,
@@ -394,7 +394,7 @@ impl DryRun {
 }
 
 /// The placements at one station, over one run or many: how each came to rest, and their errors.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct StationStats {
     pub placements: usize,
     /// By outcome (`Placement::outcome`): in the nest, cocked on its chamfer, beside it, let go
@@ -424,7 +424,7 @@ pub struct StationStats {
     pub errors_mm: Vec<f64>,
 }
 
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct MonteCarlo {
     /// [`MONTE_CARLO_FORMAT`].
     pub format: &'static str,

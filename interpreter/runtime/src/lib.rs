@@ -10,6 +10,7 @@ pub mod exec;
 pub mod journal;
 pub mod live;
 pub mod record;
+pub mod schema;
 pub mod scripts;
 pub mod soundness;
 

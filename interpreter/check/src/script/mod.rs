@@ -26,7 +26,7 @@ use std::fmt;
 use std::sync::Arc;
 
 /// A type that crosses the script boundary.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ScriptType {
     Text,
@@ -90,7 +90,7 @@ pub fn dim_of(unit: &str) -> Option<Dim> {
 }
 
 /// One script function as the plan carries it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ScriptSig {
     pub name: String,
     pub params: Vec<(String, ScriptType)>,
@@ -101,7 +101,7 @@ pub struct ScriptSig {
 
 /// One piece of Rhai source: the body of a `script fn` wrapped as a Rhai function, or a whole
 /// `.rhai` file.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ScriptUnit {
     /// The file it was written in, for messages.
     pub file: String,
@@ -127,7 +127,7 @@ impl ScriptUnit {
 }
 
 /// Every script function of a program, with their sources.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ScriptSet {
     pub functions: Vec<ScriptSig>,
     pub units: Vec<ScriptUnit>,

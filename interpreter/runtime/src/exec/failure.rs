@@ -100,7 +100,7 @@ impl std::fmt::Display for FailureKind {
 }
 
 /// Why a run stopped.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, schemars::JsonSchema)]
 pub struct Failure {
     pub step: u32,
     pub kind: &'static str,
