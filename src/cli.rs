@@ -140,9 +140,18 @@ enum Command {
         /// (each frame rendered through the camera model and read by the OpenCV pipeline).
         #[arg(long, value_enum, default_value_t = VisionMode::Model)]
         vision: VisionMode,
-        /// How to print the result.
-        #[arg(long, value_enum, default_value_t = Format::Human)]
-        format: Format,
+        /// How to print the result: `human`, `json`, or `csv` (one run's timeline, a row per step
+        /// in the order the steps started; the columns of `labflow report`'s steps.csv where
+        /// they are the same).
+        #[arg(long, value_enum, default_value_t = DryRunFormat::Human)]
+        format: DryRunFormat,
+        /// Write what would go to standard output into this file instead.
+        #[arg(long, short, value_name = "FILE")]
+        output: Option<PathBuf>,
+        /// Also write one run's placements (each pick and the place after it) as CSV to this
+        /// file, the columns of `labflow report`'s placements.csv.
+        #[arg(long, value_name = "FILE")]
+        placements_csv: Option<PathBuf>,
         /// Run it even though the checker gave up on it (E0003): the plan is not checked.
         #[arg(long)]
         allow_unchecked: bool,
@@ -290,6 +299,15 @@ enum Command {
     Explain { code: String },
 }
 
+/// What `dry-run` prints: for people, JSON, or one run's timeline as CSV.
+#[cfg(feature = "runtime")]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum DryRunFormat {
+    Human,
+    Json,
+    Csv,
+}
+
 #[cfg(feature = "runtime")]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum VisionMode {
@@ -434,6 +452,8 @@ pub(crate) fn dispatch(cli: Cli, resume: Resume) -> i32 {
             journal,
             vision,
             format,
+            output,
+            placements_csv,
             allow_unchecked,
         } => {
             let journal = crate::journaling::JournalMode::of(journal, record.as_deref(), resume);
@@ -454,6 +474,8 @@ pub(crate) fn dispatch(cli: Cli, resume: Resume) -> i32 {
                 journal,
                 rendered: vision == VisionMode::Rendered,
                 format,
+                output,
+                placements_csv,
                 allow_unchecked,
             };
             dry_run(&file, request, style)
@@ -562,7 +584,10 @@ struct DryRunRequest {
     live: Option<(u16, f64)>,
     journal: crate::journaling::JournalMode,
     rendered: bool,
-    format: Format,
+    format: DryRunFormat,
+    /// `-o FILE`: standard output's text goes there instead.
+    output: Option<PathBuf>,
+    placements_csv: Option<PathBuf>,
     allow_unchecked: bool,
 }
 
@@ -657,6 +682,14 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
         errln!("error: --runs must be at least 1");
         return EXIT_USAGE;
     }
+    if request.runs > 1 && (request.format == DryRunFormat::Csv || request.placements_csv.is_some()) {
+        errln!("error: --format csv and --placements-csv write one run's tables; leave out --runs");
+        return EXIT_USAGE;
+    }
+    if request.format == DryRunFormat::Csv && !request.timeline {
+        errln!("error: --format csv writes the timeline; leave out --no-timeline");
+        return EXIT_USAGE;
+    }
     // Each zone's calibration file: the twin errs by what its fit's residuals imply.
     let base = file.parent().unwrap_or(std::path::Path::new("."));
     for zone in &plan.lab.zones {
@@ -669,10 +702,10 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
             Ok((_, Some(fit))) => {
                 options.sim.homography_fits.insert(zone.name.clone(), HomographyFit { points: fit.points, rms_mm: fit.rms_mm });
             }
-            Ok((_, None)) if request.format == Format::Human => {
+            Ok((_, None)) if request.format == DryRunFormat::Human => {
                 errln!("note: zone `{}`: {} has no [fit]; the dry-run maps its pixels exactly", zone.name, path.display())
             }
-            Err(e) if request.format == Format::Human => {
+            Err(e) if request.format == DryRunFormat::Human => {
                 errln!("note: zone `{}`: {} could not be read ({e}); the dry-run maps its pixels exactly", zone.name, path.display())
             }
             _ => {}
@@ -690,7 +723,7 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
         match crate::vision_sim::customizer(&plan.lab, base) {
             Ok((customize, notes)) => {
                 options.customize = Some(customize);
-                if request.format == Format::Human {
+                if request.format == DryRunFormat::Human {
                     errln!("vision: rendered frames read by the OpenCV pipeline");
                     for note in notes {
                         errln!("  {note}");
@@ -731,6 +764,10 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
             other => other.clone(),
         };
         let record = record.or_else(|| request.report.as_ref().map(|dir| dir.join("run.mcap")));
+        // The placements' table is read from a recording too, as `labflow report` reads it:
+        // without one asked for, a temporary one, removed once read.
+        let temporary = (record.is_none() && request.placements_csv.is_some()).then(crate::recording::temporary_path);
+        let record = record.or_else(|| temporary.clone());
         if let (None, Some(path)) = (&request.record, &record) {
             if let Err(e) = std::fs::remove_file(path).or_else(|e| if e.kind() == std::io::ErrorKind::NotFound { Ok(()) } else { Err(e) }) {
                 errln!("error: {}: {e}", path.display());
@@ -738,6 +775,7 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
             }
         }
         let recorder = match (&record, request.live) {
+            (Some(path), _) if temporary.is_some() => crate::recording::start_quietly(path, &plan, "dry-run", file, &options.sim).map(Some),
             (Some(path), _) => crate::recording::start(path, &plan, "dry-run", file, None, &options.sim).map(Some),
             (None, Some(_)) => crate::recording::start_unrecorded(&plan, "dry-run", file).map(Some),
             (None, None) => Ok(None),
@@ -779,12 +817,26 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
                 return EXIT_ERRORS;
             }
         }
-        if let (Some(dir), Some(path)) = (&request.report, &record) {
-            let written = std::fs::read(path)
-                .map_err(|e| format!("{}: {e}", path.display()))
-                .and_then(|bytes| labflow_runtime::record::read(&bytes).map_err(|e| format!("{}: {e}", path.display())))
-                .and_then(|recording| crate::report::write(&recording, dir));
-            match written {
+        let recording = match &record {
+            Some(path) if request.report.is_some() || request.placements_csv.is_some() => {
+                let read = std::fs::read(path)
+                    .map_err(|e| format!("{}: {e}", path.display()))
+                    .and_then(|bytes| labflow_runtime::record::read(&bytes).map_err(|e| format!("{}: {e}", path.display())));
+                if let Some(path) = &temporary {
+                    let _ = std::fs::remove_file(path);
+                }
+                match read {
+                    Ok(recording) => Some(recording),
+                    Err(e) => {
+                        errln!("error: {e}");
+                        return EXIT_USAGE;
+                    }
+                }
+            }
+            _ => None,
+        };
+        if let (Some(dir), Some(recording)) = (&request.report, &recording) {
+            match crate::report::write(recording, dir) {
                 Ok(files) => errln!("report: {} files in {}", files.len(), dir.display()),
                 Err(e) => {
                     errln!("error: {e}");
@@ -792,9 +844,25 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
                 }
             }
         }
-        match request.format {
-            Format::Json => outln!("{}", serde_json::to_string_pretty(&result).unwrap_or_default()),
-            Format::Human => out!("{}", crate::dry_run::render_run(&result, request.timeline)),
+        if let (Some(path), Some(recording)) = (&request.placements_csv, &recording) {
+            if let Err(e) = crate::report::write_placements(recording, path) {
+                errln!("error: {e}");
+                return EXIT_USAGE;
+            }
+        }
+        let text = match request.format {
+            DryRunFormat::Json => serde_json::to_string_pretty(&result).unwrap_or_default() + "\n",
+            DryRunFormat::Human => crate::dry_run::render_run(&result, request.timeline),
+            DryRunFormat::Csv => match crate::report::timeline_csv(&result.run.timeline) {
+                Ok(text) => text,
+                Err(e) => {
+                    errln!("error: {e}");
+                    return EXIT_USAGE;
+                }
+            },
+        };
+        if let Err(code) = emit(&text, request.output.as_deref()) {
+            return code;
         }
         // A run that stopped on a failure, put a plate outside its tolerance, missed a pick or
         // sorted a part into the wrong bin failed; so did one under a required rate.
@@ -808,7 +876,7 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
         };
     }
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let bar = (std::io::stderr().is_terminal() && request.format == Format::Human).then(|| {
+    let bar = (std::io::stderr().is_terminal() && request.format == DryRunFormat::Human).then(|| {
         let bar = indicatif::ProgressBar::new(request.runs as u64);
         bar.set_style(
             indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs ({eta} left)")
@@ -825,9 +893,13 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
     if let Some(bar) = &bar {
         bar.finish_and_clear();
     }
-    match request.format {
-        Format::Json => outln!("{}", serde_json::to_string_pretty(&result).unwrap_or_default()),
-        Format::Human => out!("{}", crate::dry_run::render_monte_carlo(&result)),
+    let text = match request.format {
+        DryRunFormat::Json => serde_json::to_string_pretty(&result).unwrap_or_default() + "\n",
+        // Refused above: a Monte Carlo has no one timeline.
+        DryRunFormat::Human | DryRunFormat::Csv => crate::dry_run::render_monte_carlo(&result),
+    };
+    if let Err(code) = emit(&text, request.output.as_deref()) {
+        return code;
     }
     if let Some(dir) = &request.report {
         match crate::report::write_monte_carlo(&result, dir) {
@@ -842,6 +914,22 @@ fn dry_run(file: &std::path::Path, request: DryRunRequest, style: Style) -> i32 
         EXIT_ERRORS
     } else {
         EXIT_OK
+    }
+}
+
+/// A command's output: to standard output, or into the file `-o` names (exit 2 when it cannot
+/// be written).
+#[cfg(feature = "runtime")]
+fn emit(text: &str, output: Option<&std::path::Path>) -> Result<(), i32> {
+    match output {
+        Some(path) => std::fs::write(path, text).map_err(|error| {
+            errln!("error: cannot write {}: {error}", path.display());
+            EXIT_USAGE
+        }),
+        None => {
+            out!("{text}");
+            Ok(())
+        }
     }
 }
 

@@ -2,40 +2,54 @@
 
 use labflow_drivers::model::Seating;
 use labflow_runtime::dryrun::{DryRun, MonteCarlo, PickStats, StationStats};
+use labflow_runtime::exec::TimelineEntry;
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
-/// `1:15:03` or `12:05` or `4.2 s`.
+/// Every time and duration a person reads, in one format: minutes and seconds to the tenth under
+/// an hour (`0:00.4`, `1:15.0`), hours too from one (`1:15:03.0`). Rounded to the tenth once,
+/// so 59.96 s is `1:00.0`, never `0:60.0`. JSON keeps seconds as numbers.
 pub fn clock(seconds: f64) -> String {
-    if seconds < 60.0 {
-        return format!("{seconds:.1} s");
+    if !seconds.is_finite() {
+        return "?".to_string();
     }
-    let total = seconds.round() as u64;
-    let (h, m, s) = (total / 3600, (total / 60) % 60, total % 60);
+    // Saturates far beyond any run (a year is 315,360,000 tenths).
+    let tenths = (seconds.abs() * 10.0).round() as u64;
+    let sign = if seconds < 0.0 && tenths > 0 { "-" } else { "" };
+    let (h, m, s, t) = (tenths / 36_000, (tenths / 600) % 60, (tenths / 10) % 60, tenths % 10);
     if h > 0 {
-        format!("{h}:{m:02}:{s:02}")
+        format!("{sign}{h}:{m:02}:{s:02}.{t}")
     } else {
-        format!("{m}:{s:02}")
+        format!("{sign}{m}:{s:02}.{t}")
     }
+}
+
+/// A timeline for people (a dry-run's and a real run's): each step in the order it started,
+/// when, for how long, its line, its devices, what it did, and the loop iterations around it.
+pub fn timeline_table(timeline: &[TimelineEntry]) -> String {
+    let mut out = String::new();
+    let devices = timeline.iter().map(|e| e.devices.chars().count()).max().unwrap_or(0).max("devices".len());
+    let _ = writeln!(out, "{:>5}  {:>9}  {:>9}  {:>5}  {:<devices$}  action", "step", "start", "takes", "line", "devices");
+    for entry in timeline {
+        let iteration = if entry.iteration.is_empty() { String::new() } else { format!("  ({})", entry.iteration) };
+        let _ = writeln!(
+            out,
+            "{:>5}  {:>9}  {:>9}  {:>5}  {:<devices$}  {}{iteration}",
+            entry.step,
+            clock(entry.start),
+            clock(entry.duration),
+            entry.line,
+            entry.devices,
+            entry.action
+        );
+    }
+    out
 }
 
 pub fn render_run(result: &DryRun, timeline: bool) -> String {
     let mut out = String::new();
     if timeline && !result.run.timeline.is_empty() {
-        let _ = writeln!(out, "{:>5}  {:>9}  {:>9}  {:<13} {:<28} line", "step", "start", "takes", "what", "devices");
-        for entry in &result.run.timeline {
-            let iteration = if entry.iteration.is_empty() { String::new() } else { format!("  ({})", entry.iteration) };
-            let _ = writeln!(
-                out,
-                "{:>5}  {:>9}  {:>9}  {:<13} {:<28} {}{iteration}",
-                entry.step,
-                clock(entry.start),
-                clock(entry.duration),
-                entry.kind,
-                entry.devices,
-                entry.line
-            );
-        }
+        out.push_str(&timeline_table(&result.run.timeline));
         let _ = writeln!(out);
     }
     for log in &result.run.logs {
@@ -243,4 +257,25 @@ fn render_picks(stats: &PickStats) -> String {
         out.push_str(&format!("  repeatability (σ about each object's mean) x {x:.2} mm, y {y:.2} mm\n"));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::clock;
+
+    #[test]
+    fn one_time_format_from_tenths_of_a_second_to_hours() {
+        assert_eq!(clock(0.0), "0:00.0");
+        assert_eq!(clock(0.4), "0:00.4");
+        assert_eq!(clock(4.25), "0:04.3");
+        assert_eq!(clock(59.96), "1:00.0");
+        assert_eq!(clock(75.0), "1:15.0");
+        assert_eq!(clock(3599.94), "59:59.9");
+        assert_eq!(clock(3599.96), "1:00:00.0");
+        assert_eq!(clock(4503.0), "1:15:03.0");
+        assert_eq!(clock(36.0 * 3600.0 + 0.1), "36:00:00.1");
+        assert_eq!(clock(-0.01), "0:00.0");
+        assert_eq!(clock(-2.5), "-0:02.5");
+        assert_eq!(clock(f64::NAN), "?");
+    }
 }

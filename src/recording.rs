@@ -21,6 +21,18 @@ pub fn start(
     cell: Option<&Path>,
     sim: &SimConfig,
 ) -> Result<Arc<Recorder>, String> {
+    let recorder = create(path, plan, command, protocol, cell, sim)?;
+    errln!("recording to {}", path.display());
+    Ok(recorder)
+}
+
+/// Starts recording a dry-run to a file nobody asked for (read once and removed: what
+/// `dry-run --placements-csv` reads its table from), saying nothing.
+pub fn start_quietly(path: &Path, plan: &Plan, command: &str, protocol: &Path, sim: &SimConfig) -> Result<Arc<Recorder>, String> {
+    create(path, plan, command, protocol, None, sim)
+}
+
+fn create(path: &Path, plan: &Plan, command: &str, protocol: &Path, cell: Option<&Path>, sim: &SimConfig) -> Result<Arc<Recorder>, String> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| format!("recording {}: {e}", path.display()))?;
     }
@@ -41,9 +53,13 @@ pub fn start(
         seed: Some(sim.seed),
         sim: serde_json::to_string(sim).ok(),
     };
-    let recorder = Recorder::create(path, plan, &sources).map_err(|e| e.to_string())?;
-    errln!("recording to {}", path.display());
-    Ok(recorder)
+    Recorder::create(path, plan, &sources).map_err(|e| e.to_string())
+}
+
+/// A file name for such a recording in the system's temporary folder, unique to this process
+/// and moment.
+pub fn temporary_path() -> PathBuf {
+    std::env::temp_dir().join(format!("labflow-{}-{}.mcap", std::process::id(), now_unix_ns()))
 }
 
 /// A recorder that writes no file, for `dry-run --live` without `--record`.

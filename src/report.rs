@@ -4,10 +4,14 @@
 //! it, with the commanded coordinates, the simulator's errors and the durations), `gantt.svg`
 //! (one row per device, a bar per step) and `path-<arm>.svg` (each arm's picks and drops in the
 //! table plane); from a Monte Carlo, `handover-<station>.svg` (a histogram of the placement
-//! error at each station). Tables through the `csv` crate, plots through `plotters` (SVG).
+//! error at each station). Tables through the `csv` crate, plots through `plotters` (SVG). The
+//! dry-run's own tables (`--format csv`, its timeline; `--placements-csv`) are written here by the
+//! same writer, the placements from the run's recording as `labflow report` reads them, so their
+//! columns are the report's.
 
 use crate::output::{errln, outln};
 use labflow_runtime::dryrun::MonteCarlo;
+use labflow_runtime::exec::TimelineEntry;
 use labflow_runtime::record::{self, RecordedPlacement, Recording, Transfer};
 use plotters::coord::ranged1d::SegmentValue;
 use plotters::prelude::*;
@@ -93,13 +97,65 @@ fn file_part(name: &str) -> String {
     name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
 }
 
-fn write_csv<T: Serialize>(path: &Path, rows: impl Iterator<Item = T>) -> Result<(), String> {
-    let fail = |e: csv::Error| format!("{}: {e}", path.display());
-    let mut writer = csv::Writer::from_path(path).map_err(fail)?;
+/// The one CSV writer of every table: a header from the row type's fields, then a row each.
+fn csv_rows<W: std::io::Write, T: Serialize>(writer: W, rows: impl Iterator<Item = T>) -> Result<W, String> {
+    let mut writer = csv::Writer::from_writer(writer);
     for row in rows {
-        writer.serialize(row).map_err(fail)?;
+        writer.serialize(row).map_err(|e| e.to_string())?;
     }
-    writer.flush().map_err(|e| format!("{}: {e}", path.display()))
+    writer.into_inner().map_err(|e| e.error().to_string())
+}
+
+fn write_csv<T: Serialize>(path: &Path, rows: impl Iterator<Item = T>) -> Result<(), String> {
+    use std::io::Write as _;
+    let fail = |e: String| format!("{}: {e}", path.display());
+    let file = std::fs::File::create(path).map_err(|e| fail(e.to_string()))?;
+    csv_rows(std::io::BufWriter::new(file), rows).map_err(fail)?.flush().map_err(|e| fail(e.to_string()))
+}
+
+/// `dry-run --placements-csv FILE`: a recorded run's transfers, the rows of `placements.csv`.
+pub fn write_placements(recording: &Recording, path: &Path) -> Result<(), String> {
+    write_csv(path, recording.transfers().iter().map(PlacementRow::of))
+}
+
+/// `dry-run --format csv`: a run's timeline as CSV, a row per entry in the timeline's order.
+pub fn timeline_csv(timeline: &[TimelineEntry]) -> Result<String, String> {
+    let bytes = csv_rows(Vec::new(), timeline.iter().map(TimelineRow::of))?;
+    String::from_utf8(bytes).map_err(|e| e.to_string())
+}
+
+/// One row of a dry-run's timeline CSV: a step as it ran. The columns it shares with
+/// `steps.csv` have the same names, units (seconds of the run's clock) and forms.
+#[derive(Serialize)]
+struct TimelineRow<'a> {
+    step: u32,
+    kind: &'a str,
+    /// What it did (`sealer.run`, `pick plate from rack with r2`).
+    action: &'a str,
+    /// The loops around it (`repeat 2/5, s = sealer`).
+    iteration: &'a str,
+    line: usize,
+    /// Space-separated.
+    devices: String,
+    start: f64,
+    end: f64,
+    duration: f64,
+}
+
+impl TimelineRow<'_> {
+    fn of(e: &TimelineEntry) -> TimelineRow<'_> {
+        TimelineRow {
+            step: e.step,
+            kind: e.kind,
+            action: &e.action,
+            iteration: &e.iteration,
+            line: e.line,
+            devices: e.devices.split(", ").filter(|d| !d.is_empty()).collect::<Vec<_>>().join(" "),
+            start: e.start,
+            end: e.start + e.duration,
+            duration: e.duration,
+        }
+    }
 }
 
 fn write_svg(path: &Path, svg: &str) -> Result<(), String> {

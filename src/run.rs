@@ -24,7 +24,9 @@ use std::sync::Arc;
 /// The `format` of `labflow run --format json`: `protocol`, `devices` (each real device's
 /// state before the run), `run` (the executor's report, as a dry-run's), `world` (what the
 /// simulated devices saw), `success`.
-pub const FORMAT: &str = "labflow-run/1";
+/// Version 2: as `labflow-dry-run/3`, the timeline is in the order the steps started and each
+/// entry says its `action` (`sealer.run`) and the iterations of every loop around it.
+pub const FORMAT: &str = "labflow-run/2";
 
 pub struct RunRequest {
     pub protocol: Option<String>,
@@ -305,19 +307,7 @@ fn render(result: &CellRun) -> String {
     let mut out = String::new();
     let run = &result.run;
     if !run.timeline.is_empty() {
-        let _ = writeln!(out, "{:>5}  {:>9}  {:>9}  {:<13} {:<28} line", "step", "start", "takes", "what", "devices");
-        for e in &run.timeline {
-            let _ = writeln!(
-                out,
-                "{:>5}  {:>9}  {:>9}  {:<13} {:<28} {}",
-                e.step,
-                clock(e.start),
-                clock(e.duration),
-                e.kind,
-                e.devices,
-                e.line
-            );
-        }
+        out.push_str(&crate::dry_run::timeline_table(&run.timeline));
         let _ = writeln!(out);
     }
     for log in &run.logs {

@@ -181,7 +181,7 @@ fn run_on_the_simulated_controllers_takes_the_dry_runs_steps_to_the_same_outcome
         .expect("runs");
     assert!(run.status.success(), "{}\n{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
     let run = json(&run.stdout);
-    assert_eq!(run["format"], "labflow-run/1");
+    assert_eq!(run["format"], "labflow-run/2");
     let dry = Command::new(LABFLOW).args(["dry-run", PROTOCOL, "--format", "json", "--param", "targets=1"]).output().expect("runs");
     let dry = json(&dry.stdout);
     // The same steps in the same order, to the same outcome: the object picked and held.

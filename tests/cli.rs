@@ -362,7 +362,7 @@ fn a_dry_run_whose_plates_miss_their_nests_exits_one() {
     let out = labflow(&["dry-run", file.to_str().expect("utf-8"), "--param", "cycles=1", "--no-timeline", "--format", "json"]);
     assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
-    assert_eq!(report["format"], "labflow-dry-run/2");
+    assert_eq!(report["format"], "labflow-dry-run/3");
     assert!(report["run"]["failure"].is_null(), "it finished: {}", report["run"]["failure"]);
     assert_eq!(report["success"], false);
     assert_eq!(report["problems"], serde_json::json!(["placement-missed"]));

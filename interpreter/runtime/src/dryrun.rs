@@ -39,7 +39,11 @@ impl std::fmt::Debug for SimCustomizer {
 /// Version 2: a placement says its `outcome` in its nest and its `height`, plates let go into
 /// storage are `world.stored` and over nothing `world.loose`, placements are counted a success
 /// when seated, and `problems` name the outcomes (version 1 had one `placement-out-of-tolerance`).
-pub const FORMAT: &str = "labflow-dry-run/2";
+/// Version 3: `run.timeline` is in the order the steps started (ties by step id), no longer in
+/// the order they ended; each entry says its `action` in words (`sealer.run`, `pick plate from
+/// rack with r2`), and its `iteration` names every loop around it (`repeat 2/5`, `s = sealer`,
+/// `i = 2`), not only loops with an index.
+pub const FORMAT: &str = "labflow-dry-run/3";
 
 /// The `format` of a Monte Carlo's JSON ([`MonteCarlo`]): the fields of [`MonteCarlo`], rates as
 /// fractions, intervals as `[low, high]`, errors in mm and degrees, durations in seconds.

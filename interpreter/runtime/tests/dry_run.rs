@@ -910,7 +910,7 @@ fn the_timeline_names_each_steps_iteration() {
     assert!(result.run.failure.is_none(), "{:?}", result.run.failure);
     // `b`'s move runs beside `a`'s loop; it is in none.
     let of = |arm: &str| result.run.timeline.iter().filter(|e| e.devices == arm).map(|e| e.iteration.as_str()).collect::<Vec<_>>();
-    assert_eq!(of("a"), ["i = 0, k = 0", "i = 0, k = 1", "i = 1, k = 0", "i = 1, k = 1"]);
+    assert_eq!(of("a"), ["i = 0, k = 0, x = 0 mm", "i = 0, k = 1, x = 20 mm", "i = 1, k = 0, x = 0 mm", "i = 1, k = 1, x = 20 mm"]);
     assert_eq!(of("b"), [""]);
     // The outer loop once, the inner one once per outer iteration, four moves in it, one after.
     assert_eq!(result.run.steps, 1 + 2 + 4 + 1);

@@ -9,6 +9,10 @@
 //!   station. Only expressions without a function call are evaluated for the words (a script
 //!   function is never run twice for a description); a target is the one the step itself
 //!   resolved.
+//!
+//! The same words name a step in the timeline ([`super::TimelineEntry::action`]), there with a
+//! resolved target by its name alone ([`Detail::Named`]: `place plate at rack with r2`, not
+//! where the rack is in `world`), so people read one vocabulary in every output.
 
 use super::Executor;
 use labflow_check::plan::{Expr, FramePath, Step, StepKind};
@@ -31,6 +35,36 @@ fn plain(expr: &Expr) -> bool {
                     FramePath::Known { .. } => true,
                     FramePath::Of { base, .. } => plain(base),
                 }
+        }
+    }
+}
+
+/// What a running step resolved its target to: its name (empty for a bare pose) and where that
+/// is in `world`.
+#[derive(Clone, Debug)]
+pub(super) struct Resolved {
+    name: String,
+    at: String,
+}
+
+/// How much of a resolved target a step's words say.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) enum Detail {
+    /// The name and where it is in `world` (`rack (300.0, -450.0, 150.0) mm in world`): a
+    /// recording's and a replay's words, where two runs are told apart by where they went.
+    Resolved,
+    /// The name alone, or where it is when it has none: the timeline's words.
+    Named,
+}
+
+impl Resolved {
+    fn words(&self, detail: Detail) -> String {
+        if self.name.is_empty() {
+            return self.at.clone();
+        }
+        match detail {
+            Detail::Named => self.name.clone(),
+            Detail::Resolved => format!("{} {}", self.name, self.at),
         }
     }
 }
@@ -88,8 +122,12 @@ impl Executor<'_> {
     pub(super) fn resolved(&self, step: u32, what: String, world: &Isometry3<f64>) {
         let t = world.translation.vector;
         let at = format!("({:.1}, {:.1}, {:.1}) mm in world", t.x, t.y, t.z);
-        let text = if what.is_empty() { at } else { format!("{what} {at}") };
-        self.state().resolved.insert(step, text);
+        self.state().resolved.insert(step, Resolved { name: what, at });
+    }
+
+    /// What a step resolved as it ran, taken (the next run of the step resolves again).
+    pub(super) fn take_resolved(&self, step: u32) -> Option<Resolved> {
+        self.state().resolved.remove(&step)
     }
 
     /// Resolves a pick's, place's or move's target without running the step (a replay's step
@@ -127,11 +165,10 @@ impl Executor<'_> {
         }
     }
 
-    /// The step in words, with what it resolved as it ran (taken: the next run of the step
-    /// resolves again).
-    pub(super) fn what(&self, step: &Step) -> String {
-        let resolved = self.state().resolved.remove(&step.id);
-        let at = |expr: &Expr| resolved.clone().unwrap_or_else(|| self.words(expr));
+    /// The step in words, with what it resolved as it ran ([`Executor::take_resolved`]) told as
+    /// `detail` says.
+    pub(super) fn what(&self, step: &Step, resolved: Option<&Resolved>, detail: Detail) -> String {
+        let at = |expr: &Expr| resolved.map(|r| r.words(detail)).unwrap_or_else(|| self.words(expr));
         match &step.kind {
             StepKind::Let { name, .. } => format!("let {name}"),
             StepKind::Goto { base, station } => format!("goto {base} to {}", self.words(station)),

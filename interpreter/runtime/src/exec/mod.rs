@@ -168,18 +168,24 @@ impl Cancel {
     }
 }
 
-/// One step as it ran.
+/// One step as it ran. [`RunReport::timeline`] holds them in the order they started (ties by
+/// step id, then in the order they ended), whatever order they ended in.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TimelineEntry {
     pub step: u32,
     pub kind: &'static str,
+    /// What it did, in the words a recording uses for the step (`sealer.run`, `pick plate from
+    /// rack with r2`, `localize reader`, `wait 5 s`), a resolved target by its name.
+    pub action: String,
     pub line: usize,
     /// Seconds from the start of the run.
     pub start: f64,
     pub duration: f64,
     pub devices: String,
-    /// The indices of the loops around the step that have one (`for i in 0..n`, `for (i, x) in
-    /// enumerate(xs)`), outermost first: `i = 2, j = 0`. Empty outside such loops.
+    /// The iterations of the loops around the step, outermost first: `repeat 2/5` (the second
+    /// of five), `repeat 3` (the third of a `repeat until`), `i = 2` (an index), `s = reader`
+    /// (a `for` over a list, by its element; `item 3/12` when the element is a detection, a
+    /// pose or another value without a short name). Empty outside loops.
     #[serde(default, skip_serializing_if = "String::is_empty")]
     pub iteration: String,
 }
@@ -196,6 +202,7 @@ pub struct RunReport {
     /// Seconds from start to end (virtual in a dry-run).
     pub duration: f64,
     pub steps: u64,
+    /// Every leaf step that used a device or waited, in the order they started.
     pub timeline: Vec<TimelineEntry>,
     pub logs: Vec<LogEntry>,
     pub retries: u32,
@@ -245,7 +252,7 @@ struct RunState {
     /// How many times each step has begun (its first attempts): the occurrence the journal names.
     occurrences: HashMap<u32, u64>,
     /// What a step running now resolved its target to, for its end's description.
-    resolved: HashMap<u32, String>,
+    resolved: HashMap<u32, describe::Resolved>,
 }
 
 pub struct Executor<'a> {
@@ -341,7 +348,10 @@ impl<'a> Executor<'a> {
             }
         }
         let duration = self.now();
-        let state = self.state.into_inner().unwrap_or_else(|p| p.into_inner());
+        let mut state = self.state.into_inner().unwrap_or_else(|p| p.into_inner());
+        // Pushed as each step ended; read in the order they began. Stable, so two runs of one
+        // step that began together stay in the order they ended.
+        state.timeline.sort_by(|a, b| a.start.total_cmp(&b.start).then(a.step.cmp(&b.step)));
         RunReport {
             duration,
             steps: state.steps,

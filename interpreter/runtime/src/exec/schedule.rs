@@ -4,6 +4,7 @@
 //! finish before the failure goes on. Here too: `on failure retry` and `recover`, the step
 //! budget, loops and branches, names going out of scope at a block's end, the timeline and the log.
 
+use super::describe::{Detail, Resolved};
 use super::observe::{RunEvent, StepOutcome};
 use super::trace::touch;
 use super::{ExecError, Executor, Failure, LogEntry, StepResult, TimelineEntry};
@@ -15,22 +16,61 @@ use labflow_check::value::RtValue;
 use std::sync::atomic::Ordering;
 
 tokio::task_local! {
-    /// The indices of the loops the running step is inside, outermost first, for the timeline.
-    static ITERATION: Vec<(String, u64)>;
+    /// The iterations of the loops the running step is inside, outermost first, for the timeline.
+    static ITERATION: Vec<Iteration>;
 }
 
-/// One iteration of a loop with an index, run with the index added to those around it.
-async fn iteration<F: std::future::Future>(var: &str, value: u64, future: F) -> F::Output {
-    let mut indices = ITERATION.try_with(Clone::clone).unwrap_or_default();
-    indices.push((var.to_string(), value));
-    ITERATION.scope(indices, future).await
+/// One iteration of a loop, as the timeline names it ([`TimelineEntry::iteration`]).
+#[derive(Clone, Debug)]
+enum Iteration {
+    /// The `n`-th run (from 1) of a `repeat`, of `of` when the count is known (`repeat N`), not
+    /// for a `repeat until`.
+    Repeat { n: u64, of: Option<u64> },
+    /// A loop variable and its value in words: an index (`i = 2`) or a list's element
+    /// (`s = reader`).
+    Bound { var: String, value: String },
+    /// A list's element without a short name (a detection, a pose): its place in the list,
+    /// from 1.
+    Element { var: String, n: u64, of: u64 },
 }
 
-/// The loop indices around the step running here, in words (`i = 2, j = 0`).
+impl std::fmt::Display for Iteration {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Iteration::Repeat { n, of: Some(of) } => write!(f, "repeat {n}/{of}"),
+            Iteration::Repeat { n, of: None } => write!(f, "repeat {n}"),
+            Iteration::Bound { var, value } => write!(f, "{var} = {value}"),
+            Iteration::Element { var, n, of } => write!(f, "{var} {n}/{of}"),
+        }
+    }
+}
+
+/// A list element's value in words when it has a short one: an entity's name, a text, a number.
+fn element_words(value: &RtValue) -> Option<String> {
+    match value {
+        RtValue::Entity { name, .. } => Some(name.clone()),
+        RtValue::Bool(_) | RtValue::Count(_) | RtValue::Number(_) | RtValue::Text(_) | RtValue::Quantity { .. } => Some(value.describe()),
+        RtValue::Pose(_)
+        | RtValue::Point { .. }
+        | RtValue::Offset(_)
+        | RtValue::Tuple(_)
+        | RtValue::List(_)
+        | RtValue::Map(_)
+        | RtValue::Detection { .. }
+        | RtValue::Filter(_) => None,
+    }
+}
+
+/// One iteration of a loop, run with its iterations added to those around it.
+async fn iteration<F: std::future::Future>(marks: Vec<Iteration>, future: F) -> F::Output {
+    let mut around = ITERATION.try_with(Clone::clone).unwrap_or_default();
+    around.extend(marks);
+    ITERATION.scope(around, future).await
+}
+
+/// The iterations around the step running here, in words (`repeat 2/5, s = reader`).
 fn iteration_words() -> String {
-    ITERATION
-        .try_with(|indices| indices.iter().map(|(var, value)| format!("{var} = {value}")).collect::<Vec<_>>().join(", "))
-        .unwrap_or_default()
+    ITERATION.try_with(|marks| marks.iter().map(ToString::to_string).collect::<Vec<_>>().join(", ")).unwrap_or_default()
 }
 
 impl Executor<'_> {
@@ -175,6 +215,7 @@ impl Executor<'_> {
             };
             // Told once the step is known to run: not when a resumed run takes it from the journal.
             let (outcome, replayed) = self.journaled(step, occurrence, attempt, || self.observe(event)).await;
+            let resolved = self.take_resolved(step.id);
             if !replayed {
                 self.observe(|| RunEvent::StepEnded {
                     time: self.now(),
@@ -187,7 +228,7 @@ impl Executor<'_> {
                             StepOutcome::Failed { failure: error.kind().name().to_string(), reason: error.reason() }
                         }
                     },
-                    what: self.what(step),
+                    what: self.what(step, resolved.as_ref(), Detail::Resolved),
                     subject: self.subject(step),
                 });
             }
@@ -199,7 +240,7 @@ impl Executor<'_> {
             let failure = match outcome {
                 Ok(()) => {
                     if !replayed {
-                        self.record(step, started);
+                        self.record(step, started, resolved.as_ref());
                     }
                     return Ok(());
                 }
@@ -207,7 +248,7 @@ impl Executor<'_> {
                 Err(Outcome::Nested(failure)) => failure,
                 Err(Outcome::Here(error)) => {
                     if !replayed {
-                        self.record(step, started);
+                        self.record(step, started, resolved.as_ref());
                     }
                     self.fail(step, &error)
                 }
@@ -238,9 +279,8 @@ impl Executor<'_> {
         }
     }
 
-    fn record(&self, step: &Step, started: f64) {
-        let mut state = self.state();
-        state.steps += 1;
+    fn record(&self, step: &Step, started: f64, resolved: Option<&Resolved>) {
+        self.state().steps += 1;
         if !self.options.timeline
             || step.resources.iter().all(|r| !r.is_device()) && !matches!(step.kind, StepKind::Wait { .. } | StepKind::WaitFor { .. })
         {
@@ -249,11 +289,14 @@ impl Executor<'_> {
         if !step.kind.bodies().is_empty() {
             return;
         }
-        let devices = own_devices(step, &state.vars);
+        let action = self.what(step, resolved, Detail::Named);
         let end = self.now();
+        let mut state = self.state();
+        let devices = own_devices(step, &state.vars);
         state.timeline.push(TimelineEntry {
             step: step.id,
             kind: step.kind.name(),
+            action,
             line: step.location.line,
             start: started,
             duration: end - started,
@@ -282,14 +325,14 @@ impl Executor<'_> {
                     RtValue::Count(n) => n,
                     other => return Err(Outcome::Here(ExecError::Type(format!("`repeat` needs a count, not {}", other.describe())))),
                 };
-                for _ in 0..n {
-                    self.block(body).await.map_err(Outcome::Nested)?;
+                for k in 1..=n {
+                    iteration(vec![Iteration::Repeat { n: k, of: Some(n) }], self.block(body)).await.map_err(Outcome::Nested)?;
                 }
                 Ok(())
             }
             StepKind::RepeatUntil { condition, body } => {
-                for _ in 0..self.options.max_iterations {
-                    self.block(body).await.map_err(Outcome::Nested)?;
+                for k in 1..=self.options.max_iterations {
+                    iteration(vec![Iteration::Repeat { n: k, of: None }], self.block(body)).await.map_err(Outcome::Nested)?;
                     match self.eval(condition).map_err(Outcome::Here)? {
                         RtValue::Bool(true) => return Ok(()),
                         RtValue::Bool(false) => {}
@@ -308,17 +351,25 @@ impl Executor<'_> {
                     bound.push((index.clone(), self.state().vars.get(index).cloned()));
                 }
                 let mut result = Ok(());
+                let of = items.len() as u64;
                 for (i, item) in (0u64..).zip(items) {
+                    let mut marks = Vec::new();
+                    if let Some(index) = index {
+                        marks.push(Iteration::Bound { var: index.clone(), value: i.to_string() });
+                    }
+                    match element_words(&item) {
+                        Some(value) => marks.push(Iteration::Bound { var: var.clone(), value }),
+                        // With an index, the index says which element it is.
+                        None if index.is_none() => marks.push(Iteration::Element { var: var.clone(), n: i + 1, of }),
+                        None => {}
+                    }
                     touch(Access::Write, || Resource::Var(var.clone()));
                     self.state().vars.insert(var.clone(), item);
-                    let run = match index {
-                        Some(index) => {
-                            touch(Access::Write, || Resource::Var(index.clone()));
-                            self.state().vars.insert(index.clone(), RtValue::Count(i));
-                            iteration(index, i, self.block(body)).await
-                        }
-                        None => self.block(body).await,
-                    };
+                    if let Some(index) = index {
+                        touch(Access::Write, || Resource::Var(index.clone()));
+                        self.state().vars.insert(index.clone(), RtValue::Count(i));
+                    }
+                    let run = iteration(marks, self.block(body)).await;
                     if let Err(f) = run {
                         result = Err(Outcome::Nested(f));
                         break;
@@ -348,7 +399,7 @@ impl Executor<'_> {
                 for i in values {
                     touch(Access::Write, || Resource::Var(var.clone()));
                     self.state().vars.insert(var.clone(), RtValue::Count(i));
-                    if let Err(f) = iteration(var, i, self.block(body)).await {
+                    if let Err(f) = iteration(vec![Iteration::Bound { var: var.clone(), value: i.to_string() }], self.block(body)).await {
                         result = Err(Outcome::Nested(f));
                         break;
                     }
@@ -367,7 +418,22 @@ impl Executor<'_> {
                     None => Ok(()),
                 }
             }
-            _ => self.device_step(step).await.map_err(Outcome::Here),
+            StepKind::Let { .. }
+            | StepKind::Log { .. }
+            | StepKind::Assert { .. }
+            | StepKind::Wait { .. }
+            | StepKind::WaitFor { .. }
+            | StepKind::Goto { .. }
+            | StepKind::Localize { .. }
+            | StepKind::Action { .. }
+            | StepKind::Pick { .. }
+            | StepKind::Place { .. }
+            | StepKind::Grip { .. }
+            | StepKind::Release { .. }
+            | StepKind::Move { .. }
+            | StepKind::Scan { .. }
+            | StepKind::Measure { .. }
+            | StepKind::Abort { .. } => self.device_step(step).await.map_err(Outcome::Here),
         }
     }
 }
