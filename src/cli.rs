@@ -48,6 +48,13 @@ pub(crate) enum Format {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Start a project: a folder NAME with a protocol and its cell, a cell file for the
+    /// simulators, an empty `calib/`, and a README that says what to edit first.
+    New {
+        /// The folder to make (it must be new, or empty); its name names the lab and the protocol.
+        #[arg(value_name = "NAME")]
+        dir: PathBuf,
+    },
     /// Check files for mistakes before any robot moves.
     Check {
         /// The `.lab` files to check.
@@ -426,6 +433,7 @@ pub(crate) fn dispatch(cli: Cli, resume: Resume) -> i32 {
     };
     let style = Style { color, unicode: true };
     match cli.command {
+        Command::New { dir } => crate::new::new(&dir),
         Command::Check { files, format } => check(&files, format, style),
         Command::Plan { file, json, protocol, params, output, allow_unchecked } => {
             let request = PlanRequest { protocol: protocol.as_deref(), params: &params, allow_unchecked };

@@ -3,7 +3,7 @@
 //! in `labflow-check` (and, for dry-runs, `labflow-runtime`). It never links OpenCV: vision runs
 //! in the `labflow-vision` worker (`vision_worker`). Built without the default `runtime`
 //! feature, the command has no `dry-run` or `calibrate` and links no async runtime or simulator:
-//! `check`, `plan`, `fmt`, `explain` and `lsp` need neither.
+//! `new`, `check`, `plan`, `fmt`, `explain` and `lsp` need neither.
 
 #[cfg(feature = "runtime")]
 mod cameras;
@@ -16,6 +16,7 @@ pub mod dry_run;
 #[cfg(feature = "runtime")]
 pub mod journaling;
 pub mod lsp;
+pub mod new;
 pub mod output;
 pub mod plan_text;
 #[cfg(feature = "runtime")]
