@@ -42,13 +42,14 @@ impl JsonSchema for TimelineEntry {
             "properties": {
                 "step": { "type": "integer", "minimum": 0 },
                 "kind": { "type": "string" },
+                "action": { "description": "What it did, in the words a recording uses for the step (`sealer.run`, `pick plate from rack with r2`, `localize reader`, `wait 5 s`), a resolved target by its name.", "type": "string" },
                 "line": { "type": "integer", "minimum": 0 },
                 "start": { "description": "Seconds from the start of the run.", "type": "number" },
                 "duration": { "type": "number" },
                 "devices": { "type": "string" },
-                "iteration": { "description": "The indices of the loops around the step that have one, outermost first (`i = 2, j = 0`); left out outside such loops.", "type": "string" }
+                "iteration": { "description": "The iterations of the loops around the step, outermost first: `repeat 2/5` (the second of five), `repeat 3` (the third of a `repeat until`), `i = 2` (an index), `s = reader` (a `for` over a list, by its element; `item 3/12` when the element has no short name); left out outside loops.", "type": "string" }
             },
-            "required": ["step", "kind", "line", "start", "duration", "devices"],
+            "required": ["step", "kind", "action", "line", "start", "duration", "devices"],
             "additionalProperties": false
         }))
     }
