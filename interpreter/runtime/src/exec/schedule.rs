@@ -61,10 +61,14 @@ fn element_words(value: &RtValue) -> Option<String> {
     }
 }
 
-/// One iteration of a loop, run with its iterations added to those around it.
-async fn iteration<F: std::future::Future>(marks: Vec<Iteration>, future: F) -> F::Output {
+/// One iteration of a loop, run with its iterations added to those around it. Only the timeline
+/// reads them: a run without one (a Monte Carlo's) neither words nor keeps them.
+async fn iteration<F: std::future::Future>(timeline: bool, marks: impl FnOnce() -> Vec<Iteration>, future: F) -> F::Output {
+    if !timeline {
+        return future.await;
+    }
     let mut around = ITERATION.try_with(Clone::clone).unwrap_or_default();
-    around.extend(marks);
+    around.extend(marks());
     ITERATION.scope(around, future).await
 }
 
@@ -326,13 +330,15 @@ impl Executor<'_> {
                     other => return Err(Outcome::Here(ExecError::Type(format!("`repeat` needs a count, not {}", other.describe())))),
                 };
                 for k in 1..=n {
-                    iteration(vec![Iteration::Repeat { n: k, of: Some(n) }], self.block(body)).await.map_err(Outcome::Nested)?;
+                    let marks = || vec![Iteration::Repeat { n: k, of: Some(n) }];
+                    iteration(self.options.timeline, marks, self.block(body)).await.map_err(Outcome::Nested)?;
                 }
                 Ok(())
             }
             StepKind::RepeatUntil { condition, body } => {
                 for k in 1..=self.options.max_iterations {
-                    iteration(vec![Iteration::Repeat { n: k, of: None }], self.block(body)).await.map_err(Outcome::Nested)?;
+                    let marks = || vec![Iteration::Repeat { n: k, of: None }];
+                    iteration(self.options.timeline, marks, self.block(body)).await.map_err(Outcome::Nested)?;
                     match self.eval(condition).map_err(Outcome::Here)? {
                         RtValue::Bool(true) => return Ok(()),
                         RtValue::Bool(false) => {}
@@ -353,23 +359,27 @@ impl Executor<'_> {
                 let mut result = Ok(());
                 let of = items.len() as u64;
                 for (i, item) in (0u64..).zip(items) {
-                    let mut marks = Vec::new();
-                    if let Some(index) = index {
-                        marks.push(Iteration::Bound { var: index.clone(), value: i.to_string() });
-                    }
-                    match element_words(&item) {
-                        Some(value) => marks.push(Iteration::Bound { var: var.clone(), value }),
-                        // With an index, the index says which element it is.
-                        None if index.is_none() => marks.push(Iteration::Element { var: var.clone(), n: i + 1, of }),
-                        None => {}
-                    }
+                    let element = self.options.timeline.then(|| element_words(&item));
+                    let marks = || {
+                        let mut marks = Vec::new();
+                        if let Some(index) = index {
+                            marks.push(Iteration::Bound { var: index.clone(), value: i.to_string() });
+                        }
+                        match element.flatten() {
+                            Some(value) => marks.push(Iteration::Bound { var: var.clone(), value }),
+                            // With an index, the index says which element it is.
+                            None if index.is_none() => marks.push(Iteration::Element { var: var.clone(), n: i + 1, of }),
+                            None => {}
+                        }
+                        marks
+                    };
                     touch(Access::Write, || Resource::Var(var.clone()));
                     self.state().vars.insert(var.clone(), item);
                     if let Some(index) = index {
                         touch(Access::Write, || Resource::Var(index.clone()));
                         self.state().vars.insert(index.clone(), RtValue::Count(i));
                     }
-                    let run = iteration(marks, self.block(body)).await;
+                    let run = iteration(self.options.timeline, marks, self.block(body)).await;
                     if let Err(f) = run {
                         result = Err(Outcome::Nested(f));
                         break;
@@ -399,7 +409,8 @@ impl Executor<'_> {
                 for i in values {
                     touch(Access::Write, || Resource::Var(var.clone()));
                     self.state().vars.insert(var.clone(), RtValue::Count(i));
-                    if let Err(f) = iteration(vec![Iteration::Bound { var: var.clone(), value: i.to_string() }], self.block(body)).await {
+                    let marks = || vec![Iteration::Bound { var: var.clone(), value: i.to_string() }];
+                    if let Err(f) = iteration(self.options.timeline, marks, self.block(body)).await {
                         result = Err(Outcome::Nested(f));
                         break;
                     }
